@@ -1,0 +1,1 @@
+"""Stage 3 — the branch model: modal reduction of D and coupling through rigid-body modes."""

@@ -1,0 +1,205 @@
+"""Load and check a system configuration (TOML), one message per problem."""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from rtdst.config.schema import SystemConfig
+
+_TOLERANCE = 1e-6
+
+
+class ConfigError(ValueError):
+    """A configuration that does not make sense; ``problems`` lists ``(field, reason)``."""
+
+    def __init__(self, problems: Iterable[tuple[str, str]], source: str = "configuration"):
+        self.problems = list(problems)
+        self.source = source
+        lines = [f"{source}: {len(self.problems)} problem(s)"]
+        lines += [f"  {field}: {reason}" for field, reason in self.problems]
+        super().__init__("\n".join(lines))
+
+
+def _field_name(loc: tuple[Any, ...]) -> str:
+    name = ""
+    for part in loc:
+        if isinstance(part, int):
+            name += f"[{part}]"
+        else:
+            name += f".{part}" if name else str(part)
+    return name or "(top level)"
+
+
+def _pydantic_problems(error: ValidationError) -> list[tuple[str, str]]:
+    problems = []
+    for item in error.errors(include_url=False):
+        reason = item["msg"]
+        if item["type"] == "extra_forbidden":
+            reason = "unknown field (check its spelling and section)"
+        problems.append((_field_name(item["loc"]), reason))
+    return problems
+
+
+def system_problems(cfg: SystemConfig, base_dir: Path | None = None) -> list[tuple[str, str]]:
+    """Cross-field checks of a system; every problem found, as ``(field, reason)``."""
+    from rtdst.motion.records import known_records
+
+    problems: list[tuple[str, str]] = []
+    soil = cfg.soil
+    total = sum(layer.thickness for layer in soil.layers)
+    if abs(total - soil.depth) > _TOLERANCE * max(1.0, soil.depth):
+        problems.append(
+            ("soil.layers", f"layer thicknesses add up to {total:g} m but soil.depth is "
+             f"{soil.depth:g} m; the layers must fill the depth exactly")
+        )
+    names = [p.name for p in cfg.platforms]
+    for i, p in enumerate(cfg.platforms):
+        if names.count(p.name) > 1 and names.index(p.name) != i:
+            problems.append((f"platforms[{i}].name", f"platform name {p.name!r} is used twice"))
+    if soil.kind == "fe":
+        for i, p in enumerate(cfg.platforms):
+            y = soil.width / 2 if p.y is None else p.y
+            if (p.x - p.length / 2 < -_TOLERANCE or p.x + p.length / 2 > soil.length + _TOLERANCE
+                    or y - p.width / 2 < -_TOLERANCE or y + p.width / 2 > soil.width + _TOLERANCE):
+                problems.append(
+                    (f"platforms[{i}]", f"platform {p.name!r} ({p.length:g} x {p.width:g} m at "
+                     f"x={p.x:g}, y={y:g}) reaches outside the soil block "
+                     f"{soil.length:g} x {soil.width:g} m")
+                )
+            if p.thickness >= soil.depth:
+                problems.append(
+                    (f"platforms[{i}].thickness", "platform is as thick as the soil block or more")
+                )
+        for i, a in enumerate(cfg.platforms):
+            ya = soil.width / 2 if a.y is None else a.y
+            for j in range(i + 1, len(cfg.platforms)):
+                b = cfg.platforms[j]
+                yb = soil.width / 2 if b.y is None else b.y
+                if (abs(a.x - b.x) < (a.length + b.length) / 2 - _TOLERANCE
+                        and abs(ya - yb) < (a.width + b.width) / 2 - _TOLERANCE):
+                    problems.append(
+                        (f"platforms[{j}]", f"platform {b.name!r} overlaps platform {a.name!r}")
+                    )
+    bnames = [b.name for b in cfg.buildings]
+    for i, b in enumerate(cfg.buildings):
+        where = f"buildings[{i}]"
+        if bnames.count(b.name) > 1 and bnames.index(b.name) != i:
+            problems.append((f"{where}.name", f"building name {b.name!r} is used twice"))
+        if b.platform not in names:
+            known = ", ".join(repr(n) for n in names) or "none defined"
+            problems.append(
+                (f"{where}.platform", f"building {b.name!r} stands on platform {b.platform!r}, "
+                 f"which does not exist (platforms: {known})")
+            )
+        n = len(b.floor_masses)
+        lists = {"storey_heights": b.storey_heights, "storey_stiffness": b.storey_stiffness}
+        if b.yield_force is not None:
+            lists["yield_force"] = b.yield_force
+        for key, values in lists.items():
+            if len(values) != n:
+                problems.append(
+                    (f"{where}.{key}", f"has {len(values)} entries but floor_masses has {n}; "
+                     "give one value per storey, bottom-up")
+                )
+        for key, values in [("floor_masses", b.floor_masses), *lists.items()]:
+            bad = [k for k, v in enumerate(values) if not v > 0]
+            if bad:
+                problems.append(
+                    (f"{where}.{key}", f"must be positive; entries {bad} are not "
+                     f"({[values[k] for k in bad]})")
+                )
+    physical = [b.name for b in cfg.buildings if b.role == "physical"]
+    if len(physical) > 1:
+        problems.append(
+            ("buildings", f"only one building can be physical (on the shaking table); "
+             f"found {physical}")
+        )
+    record = cfg.ground_motion.record
+    if record.lower() not in known_records():
+        path = Path(record)
+        if base_dir is not None and not path.is_absolute():
+            path = base_dir / path
+        if not path.is_file():
+            problems.append(
+                ("ground_motion.record", f"{record!r} is neither a built-in record "
+                 f"({', '.join(sorted(known_records()))}) nor an existing file")
+            )
+    return problems
+
+
+def validate(data: dict[str, Any], source: str = "configuration",
+             base_dir: Path | None = None) -> SystemConfig:
+    """Validate a parsed configuration; raise :class:`ConfigError` with every problem."""
+    try:
+        cfg = SystemConfig.model_validate(data)
+    except ValidationError as error:
+        raise ConfigError(_pydantic_problems(error), source) from None
+    problems = system_problems(cfg, base_dir)
+    if problems:
+        raise ConfigError(problems, source)
+    return cfg
+
+
+def loads_config(text: str, source: str = "configuration",
+                 base_dir: Path | None = None) -> SystemConfig:
+    """Parse and validate TOML text."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError([("(file)", f"is not valid TOML: {error}")], source) from None
+    return validate(data, source, base_dir)
+
+
+def load_config(path: str | Path) -> SystemConfig:
+    """Read and validate a configuration file (TOML)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as error:
+        raise ConfigError([("(file)", f"cannot be read: {error.strerror}")], str(path)) from None
+    except UnicodeDecodeError:
+        raise ConfigError([("(file)", "is not UTF-8 text")], str(path)) from None
+    return loads_config(text, str(path), path.parent)
+
+
+def dumps_config(cfg: SystemConfig) -> str:
+    """TOML text of a configuration (no comments); used to store it with results."""
+    return _to_toml(cfg.model_dump(mode="json", exclude_none=True))
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return str(value)
+
+
+def _to_toml(data: dict[str, Any], prefix: str = "") -> str:
+    lines: list[str] = []
+    tables: list[tuple[str, Any]] = []
+    for key, value in data.items():
+        if isinstance(value, dict) or (
+            isinstance(value, list) and value and all(isinstance(v, dict) for v in value)
+        ):
+            tables.append((key, value))
+        else:
+            lines.append(f"{key} = {_toml_value(value)}")
+    out = "\n".join(lines)
+    for key, value in tables:
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out += f"\n\n[{name}]\n" + _to_toml(value, name + ".")
+        else:
+            for item in value:
+                out += f"\n\n[[{name}]]\n" + _to_toml(item, name + ".")
+    return out.strip() + "\n"

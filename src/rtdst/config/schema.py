@@ -1,0 +1,139 @@
+"""Configuration of a soil–adjacent-structure system (DESIGN §3), validated by pydantic.
+
+One TOML file describes the whole system: the soil block D and its layers, the rigid bearing
+platforms, the buildings standing on them, the ground motion, the analysis and (for a
+real-time test) the laboratory. SI units throughout (m, kg, s, N, Pa); accelerations given
+in g are named ``*_g``.
+
+Field validation (types, signs) is pydantic's; the cross-field checks that need the whole
+system (layers fill the depth, platforms inside the block and apart, buildings on existing
+platforms) are collected by :func:`system_problems` so that a bad file gets one message per
+problem, not only the first.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt
+
+Positive = PositiveFloat
+Ratio = Annotated[float, Field(ge=0.0, lt=1.0)]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class Layer(_Section):
+    """One horizontal soil layer, listed from the top down (paper Table 2)."""
+
+    thickness: Positive
+    youngs_modulus: Positive
+    density: Positive
+    poisson_ratio: Annotated[float, Field(gt=-1.0, lt=0.5)] = 0.3
+
+
+class SoilDamping(_Section):
+    """Rayleigh damping of the soil: ratio ``ratio`` at two frequencies (Hz).
+
+    ``frequencies = []`` (default) takes the first and the highest retained soil mode.
+    """
+
+    ratio: Ratio = 0.05
+    frequencies: list[Positive] = Field(default_factory=list, max_length=2)
+
+
+class Soil(_Section):
+    """Foundation soil substructure D (DESIGN §2.1)."""
+
+    kind: Literal["fe", "rigid"] = "fe"
+    dimension: Literal[2, 3] = 3
+    length: Positive = 30.0
+    width: Positive = 15.0
+    depth: Positive = 15.0
+    element_size: Positive = 1.0
+    lateral_boundary: Literal["free", "fixed", "tied", "viscous", "viscoelastic"] = "viscoelastic"
+    mass: Literal["lumped", "consistent"] = "lumped"
+    layers: list[Layer] = Field(min_length=1)
+    damping: SoilDamping = Field(default_factory=SoilDamping)
+
+
+class Reduction(_Section):
+    """Modal reduction of D (DESIGN §2.1, paper Eq. 1–3)."""
+
+    target_participation: Annotated[float, Field(gt=0.0, le=1.0)] = 0.95
+    modes: PositiveInt | None = None
+    max_candidates: PositiveInt = 400
+    static_correction: bool = False
+
+
+class Platform(_Section):
+    """Rigid bearing platform embedded in the top of the soil (paper §3.3.2)."""
+
+    name: str
+    x: float
+    y: float | None = None
+    length: Positive = 2.2
+    width: Positive = 2.2
+    thickness: Positive = 0.4
+    youngs_modulus: Positive = 3.5e10
+    density: Positive = 2650.0
+    poisson_ratio: Annotated[float, Field(gt=-1.0, lt=0.5)] = 0.2
+
+
+class Building(_Section):
+    """Shear building on a platform (paper §3.2–3.3.1, DESIGN §2.3). Lists run bottom-up."""
+
+    name: str
+    platform: str
+    role: Literal["numerical", "physical"] = "numerical"
+    floor_masses: list[float] = Field(min_length=1)
+    storey_heights: list[float]
+    storey_stiffness: list[float]
+    fixed_base_period: Positive | None = None
+    yield_force: list[float] | None = None
+    hardening_ratio: Annotated[float, Field(ge=0.0, le=1.0)] = 0.01
+    damping_ratio: Ratio = 0.02
+
+
+class TravellingWave(_Section):
+    """Travelling-wave input (paper Eq. 14, DESIGN §2.6).
+
+    ``distance = None`` takes the distance between the first two platforms.
+    """
+
+    velocity: Positive = 250.0
+    attenuation: Annotated[float, Field(gt=0.0, le=1.0)] = 0.95
+    distance: Positive | None = None
+    soil_load: Literal["zones", "uniform", "continuous"] = "zones"
+
+
+class GroundMotion(_Section):
+    """The earthquake record and how it is processed (DESIGN §2.6)."""
+
+    record: str = "elcentro"
+    pga_g: Positive | None = 0.07
+    time_scale: Positive = 1.0
+    duration: Positive | None = None
+    travelling_wave: TravellingWave = Field(default_factory=TravellingWave)
+
+
+class Analysis(_Section):
+    """Time stepping of the numerical simulation (and the loop rate of a test)."""
+
+    rate_hz: Positive = 1024.0
+    newton_tolerance: Positive = 1e-9
+    max_newton_iterations: PositiveInt = 25
+
+
+class SystemConfig(_Section):
+    """The whole system: one TOML file."""
+
+    title: str = "rtdst system"
+    soil: Soil
+    reduction: Reduction = Field(default_factory=Reduction)
+    platforms: list[Platform] = Field(default_factory=list)
+    buildings: list[Building] = Field(min_length=1)
+    ground_motion: GroundMotion = Field(default_factory=GroundMotion)
+    analysis: Analysis = Field(default_factory=Analysis)

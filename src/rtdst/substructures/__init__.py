@@ -1,0 +1,1 @@
+"""Stage 2 — substructures: soil D (FE), bearing platforms (rigid-body readout), buildings."""
