@@ -2,7 +2,14 @@
 
 from importlib import resources
 
-from rtdst.config.loader import ConfigError, dumps_config, load_config, loads_config, validate
+from rtdst.config.loader import (
+    ConfigError,
+    dumps_config,
+    load_config,
+    loads_config,
+    validate,
+    with_overrides,
+)
 from rtdst.config.schema import Building, Layer, Platform, Soil, SystemConfig
 
 __all__ = [
@@ -18,6 +25,7 @@ __all__ = [
     "paper_config",
     "paper_template",
     "validate",
+    "with_overrides",
 ]
 
 

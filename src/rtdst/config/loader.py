@@ -203,3 +203,45 @@ def _to_toml(data: dict[str, Any], prefix: str = "") -> str:
             for item in value:
                 out += f"\n\n[[{name}]]\n" + _to_toml(item, name + ".")
     return out.strip() + "\n"
+
+
+def with_overrides(cfg: SystemConfig, updates: dict[str, Any],
+                   base_dir: Path | None = None) -> SystemConfig:
+    """A copy of ``cfg`` with dotted-key overrides applied and validated again.
+
+    ``{"ground_motion.pga_g": 0.2, "buildings[0].role": "numerical"}`` — the form used by the
+    command line and by campaign cases. Unknown keys are reported like any other problem.
+    """
+    data = cfg.model_dump(mode="python", exclude_none=True)
+    problems: list[tuple[str, str]] = []
+    for key, value in updates.items():
+        node: Any = data
+        parts = _split_key(key)
+        try:
+            for part in parts[:-1]:
+                node = node[part]
+            last = parts[-1]
+            if isinstance(node, list):
+                node[last] = value
+            elif value is None:
+                node.pop(last, None)
+            else:
+                node[last] = value
+        except (KeyError, IndexError, TypeError):
+            problems.append((key, "no such setting to override"))
+    if problems:
+        raise ConfigError(problems, "overrides")
+    return validate(data, "configuration with overrides", base_dir)
+
+
+def _split_key(key: str) -> list[str | int]:
+    parts: list[str | int] = []
+    for piece in key.split("."):
+        name, _, rest = piece.partition("[")
+        if name:
+            parts.append(name)
+        while rest:
+            index, _, rest = rest.partition("]")
+            parts.append(int(index))
+            rest = rest.lstrip("[")
+    return parts
