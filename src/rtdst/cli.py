@@ -167,7 +167,8 @@ def simulate(
 ) -> None:
     """Monolithic numerical simulation of the coupled system (paper §4.2)."""
     from rtdst.results import peaks, save, write_summary
-    from rtdst.workflow import build, simulate as run_simulation
+    from rtdst.workflow import build
+    from rtdst.workflow import simulate as run_simulation
 
     overrides: dict[str, Any] = {}
     if record is not None:
