@@ -20,6 +20,7 @@ from rich.table import Table
 
 from rtdst.config import ConfigError, SystemConfig, load_config, paper_config, paper_template
 from rtdst.config import with_overrides as _with_overrides
+from rtdst.motion.records import G
 
 app = typer.Typer(
     add_completion=False,
@@ -150,7 +151,7 @@ def _peaks_table(summary: dict[str, dict[str, float]], title: str) -> Table:
                   "base shear (kN)", title=title)
     for name, p in summary.items():
         table.add_row(name, f"{1e3 * p['top_displacement']:.3f}",
-                      f"{p['top_acceleration'] / 9.80665:.4f}", f"{1e-3 * p['base_shear']:.3f}")
+                      f"{p['top_acceleration'] / G:.4f}", f"{1e-3 * p['base_shear']:.3f}")
     return table
 
 

@@ -17,7 +17,7 @@ import xarray as xr
 
 from rtdst.branch.model import Progress, SystemModel, build
 from rtdst.config import SystemConfig, dumps_config
-from rtdst.motion import Excitation, Record, make_excitation, prepare
+from rtdst.motion import Excitation, G, Record, make_excitation, prepare
 from rtdst.motion.processing import resample, trimmed
 from rtdst.results import to_dataset
 from rtdst.solvers import simulate_monolithic
@@ -62,7 +62,7 @@ def _run_attrs(model: SystemModel, exc: Excitation, kind: str) -> dict[str, obje
         "soil_order": order,
         "record": exc.record.name,
         "record_source": exc.record.source,
-        "pga_g": float(exc.record.pga / 9.80665),
+        "pga_g": float(exc.record.pga / G),
         "dt": float(exc.dt),
     }
     if soil is not None:

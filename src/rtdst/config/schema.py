@@ -110,9 +110,15 @@ class TravellingWave(_Section):
 
 
 class GroundMotion(_Section):
-    """The earthquake record and how it is processed (DESIGN §2.6)."""
+    """The earthquake record and how it is processed (DESIGN §2.6).
+
+    ``record`` is a built-in name or a file; ``units`` and ``record_dt`` apply to text files
+    (``record_dt`` to one-column files without a ``dt =`` header).
+    """
 
     record: str = "elcentro"
+    units: Literal["g", "m/s2", "cm/s2", "gal"] = "g"
+    record_dt: Positive | None = None
     pga_g: Positive | None = 0.07
     time_scale: Positive = 1.0
     duration: Positive | None = None

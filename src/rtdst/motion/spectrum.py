@@ -16,7 +16,7 @@ from typing import Literal
 import numpy as np
 from numba import njit
 
-G = 9.80665
+from rtdst.motion.records import G
 
 
 @njit(cache=True)
