@@ -1,0 +1,246 @@
+"""Compiled step kernels of the monolithic simulation (DESIGN §2.4) — numba, no allocation.
+
+Newmark-β average acceleration in displacement form, ``a0 = 1/(β dt²)``, ``a1 = γ/(β dt)``,
+``a2 = 1/(β dt)``, ``a3 = 1/(2β) − 1`` (β = 1/4, γ = 1/2), Newton–Raphson on the storey springs.
+The soil rows of the coupled equations are linear, so the soil is condensed out exactly: with
+``A_ss = a0 M_s' + a1 C_s + K_s`` (``M_s' = M_s + Σ B_jᵀ M_j B_j``) and ``G = A_ss⁻¹ a0 BᵀM``,
+
+    q_D = y − G q_b,    y = A_ss⁻¹ r_s   (r_s: the soil rows' known right-hand side)
+
+and each Newton iteration solves only the buildings' Schur complement
+``S = a0 M_b + a1 C_b − a0 M_b B G + K_T(q_b)`` (``slin`` below is ``S`` without ``K_T``):
+the building rows are the paper's Eq. (9)–(10) with the soil acceleration eliminated rather
+than lagged. Newton stops when ``max|R| ≤ tol · max(|rhs|, |f|)`` (the force residual
+relative to the step's largest load or spring force).
+
+Concatenated building arrays (``nb`` = total storeys) hold all buildings one after another;
+``bstart`` gives each building's first storey, ``bplat`` each storey's platform column.
+``work`` rows: 0 trial ``q_b``, 1 right-hand side, 2 drift, 3 shear, 4 tangent, 5 trial
+plastic drift, 6 floor force, 7 residual, 8 correction.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from rtdst.substructures.hysteresis import bilinear_storeys, floor_forces
+
+# reassociation/contraction only for the dense products (vectorised); NaN/inf stay detectable
+_FAST = {"reassoc", "contract", "nsz", "arcp"}
+
+# status codes returned by the kernels
+CONVERGED = 0
+NOT_CONVERGED = 1
+NOT_FINITE = 2
+
+
+@njit(cache=True, nogil=True)
+def _solve_dense(a: np.ndarray, b: np.ndarray) -> None:
+    """Solve ``a x = b`` in place (``b`` ← ``x``, ``a`` destroyed), partial pivoting."""
+    n = b.size
+    for k in range(n):
+        p = k
+        big = abs(a[k, k])
+        for i in range(k + 1, n):
+            if abs(a[i, k]) > big:
+                big = abs(a[i, k])
+                p = i
+        if p != k:
+            for j in range(n):
+                t = a[k, j]
+                a[k, j] = a[p, j]
+                a[p, j] = t
+            t = b[k]
+            b[k] = b[p]
+            b[p] = t
+        inv = 1.0 / a[k, k]
+        for i in range(k + 1, n):
+            f = a[i, k] * inv
+            if f != 0.0:
+                for j in range(k + 1, n):
+                    a[i, j] -= f * a[k, j]
+                b[i] -= f * b[k]
+    for k in range(n - 1, -1, -1):
+        s = b[k]
+        for j in range(k + 1, n):
+            s -= a[k, j] * b[j]
+        b[k] = s / a[k, k]
+
+
+@njit(cache=True, nogil=True)
+def newton_buildings(soil_rhs: np.ndarray, ug: np.ndarray, dt: float, a0: float, a1: float,
+                     a2: float, a3: float, tol: float, max_iter: int,
+                     bm: np.ndarray, bk1: np.ndarray, bfy: np.ndarray, balpha: np.ndarray,
+                     bstart: np.ndarray, bplat: np.ndarray, bc: np.ndarray, slin: np.ndarray,
+                     ub: np.ndarray, vb: np.ndarray, ab: np.ndarray, plastic: np.ndarray,
+                     work: np.ndarray, kmat: np.ndarray) -> tuple[int, int]:
+    """Advance all buildings one step; return ``(newton iterations, status)``.
+
+    ``soil_rhs = M_b B (ŵ_s − a0 y)`` carries the soil into the building rows (zero on a rigid
+    base); ``ug`` is the ground acceleration of each platform at the new step. On success the
+    state ``ub, vb, ab, plastic`` is committed and ``work[2]``/``work[3]`` hold drift/shear.
+    """
+    nb = ub.size
+    nbld = balpha.size
+    u = work[0]
+    rhs = work[1]
+    drift = work[2]
+    shear = work[3]
+    tangent = work[4]
+    ptrial = work[5]
+    fint = work[6]
+    res = work[7]
+    du = work[8]
+    for i in range(nb):
+        rhs[i] = bm[i] * (a0 * ub[i] + a2 * vb[i] + a3 * ab[i] - ug[bplat[i]]) + soil_rhs[i]
+        u[i] = ub[i]
+    for i in range(nb):
+        s = 0.0
+        for k in range(nb):
+            s += bc[i, k] * (a1 * ub[k] + vb[k])
+        rhs[i] += s
+    iterations = 0
+    while True:
+        for j in range(nbld):
+            s0 = bstart[j]
+            s1 = bstart[j + 1]
+            drift[s0] = u[s0]
+            for i in range(s0 + 1, s1):
+                drift[i] = u[i] - u[i - 1]
+            bilinear_storeys(drift[s0:s1], bk1[s0:s1], bfy[s0:s1], balpha[j], plastic[s0:s1],
+                             shear[s0:s1], tangent[s0:s1], ptrial[s0:s1])
+            floor_forces(shear[s0:s1], fint[s0:s1])
+        rnorm = 0.0
+        scale = 0.0
+        finite = True
+        for i in range(nb):
+            s = rhs[i] - fint[i]
+            for k in range(nb):
+                s -= slin[i, k] * u[k]
+            res[i] = s
+            finite = finite and np.isfinite(s)
+            rnorm = max(rnorm, abs(s))
+            scale = max(scale, abs(rhs[i]), abs(fint[i]))
+        if not finite:
+            return iterations, NOT_FINITE
+        if rnorm <= tol * scale:
+            break
+        if iterations == max_iter:
+            return iterations, NOT_CONVERGED
+        for i in range(nb):
+            for k in range(nb):
+                kmat[i, k] = slin[i, k]
+            du[i] = res[i]
+        for j in range(nbld):
+            for i in range(bstart[j], bstart[j + 1]):
+                kmat[i, i] += tangent[i]
+                if i + 1 < bstart[j + 1]:
+                    kmat[i, i] += tangent[i + 1]
+                    kmat[i, i + 1] -= tangent[i + 1]
+                    kmat[i + 1, i] -= tangent[i + 1]
+        _solve_dense(kmat, du)
+        for i in range(nb):
+            u[i] += du[i]
+        iterations += 1
+    for i in range(nb):
+        a_new = a0 * (u[i] - ub[i]) - a2 * vb[i] - a3 * ab[i]
+        vb[i] += 0.5 * dt * (ab[i] + a_new)
+        ab[i] = a_new
+        ub[i] = u[i]
+        plastic[i] = ptrial[i]
+    return iterations, CONVERGED
+
+
+@njit(cache=True, nogil=True, fastmath=_FAST)
+def _gemv(a: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
+    """``out = a @ x`` (row-major ``a``)."""
+    for i in range(a.shape[0]):
+        s = 0.0
+        for k in range(x.size):
+            s += a[i, k] * x[k]
+        out[i] = s
+
+
+@njit(cache=True, nogil=True, fastmath=_FAST)
+def _gemv_t(at: np.ndarray, x: np.ndarray, out: np.ndarray, accumulate: bool) -> None:
+    """``out (+)= atᵀ @ x`` by columns (``at`` row-major: contiguous axpy per row)."""
+    if not accumulate:
+        for i in range(out.size):
+            out[i] = 0.0
+    for r in range(at.shape[0]):
+        x_r = x[r]
+        if x_r != 0.0:
+            for i in range(out.size):
+                out[i] += at[r, i] * x_r
+
+
+@njit(cache=True, nogil=True)
+def run_reduced(n0: int, n1: int, dt: float, a0: float, a1: float, a2: float, a3: float,
+                tol: float, max_iter: int, ug_all: np.ndarray, g_all: np.ndarray,
+                pt: np.ndarray, gt: np.ndarray, mbb: np.ndarray, bb: np.ndarray,
+                tread: np.ndarray,
+                bm: np.ndarray, bk1: np.ndarray, bfy: np.ndarray, balpha: np.ndarray,
+                bstart: np.ndarray, bplat: np.ndarray, bc: np.ndarray, slin: np.ndarray,
+                us: np.ndarray, vs: np.ndarray, as_: np.ndarray,
+                ub: np.ndarray, vb: np.ndarray, ab: np.ndarray, plastic: np.ndarray,
+                xs: np.ndarray, y: np.ndarray, soil_rhs: np.ndarray,
+                work: np.ndarray, kmat: np.ndarray, stats: np.ndarray,
+                out_u: np.ndarray, out_a: np.ndarray, out_drift: np.ndarray,
+                out_shear: np.ndarray, out_plat: np.ndarray,
+                out_us: np.ndarray, out_vs: np.ndarray, out_vb: np.ndarray) -> None:
+    """Steps ``n0 → n1`` of the dense (reduced or rigid-base) simulation; records ``n0+1..n1``.
+
+    ``pt`` stacks ``[(A_ss⁻¹M_s')ᵀ; (A_ss⁻¹C_s)ᵀ; (A_ss⁻¹BᵀM)ᵀ; (A_ss⁻¹ load)ᵀ]`` so that
+    ``y = ptᵀ [ŵ_s; ẑ_s; ŵ_b − ü_g; −g]`` (``ŵ = a0 q + a2 q̇ + a3 q̈``, ``ẑ = a1 q + q̇``);
+    ``gt = Gᵀ``; ``mbb = M_b B``; ``bb = B``; ``tread`` the platform readout rows
+    (``u_c``, ``φ_c`` of each platform). ``stats`` = [total iterations, max iterations,
+    status, failed step]. ``out_us/out_vs/out_vb`` are written only when they have rows.
+    """
+    ns = us.size
+    nb = ub.size
+    nx = xs.size
+    for n in range(n0, n1):
+        ug = ug_all[n + 1]
+        for i in range(ns):
+            xs[i] = a0 * us[i] + a2 * vs[i] + a3 * as_[i]
+            xs[ns + i] = a1 * us[i] + vs[i]
+        for i in range(nb):
+            xs[2 * ns + i] = a0 * ub[i] + a2 * vb[i] + a3 * ab[i] - ug[bplat[i]]
+        for k in range(nx - 2 * ns - nb):
+            xs[2 * ns + nb + k] = -g_all[n + 1, k]
+        _gemv_t(pt, xs, y, False)
+        for i in range(ns):
+            xs[i] -= a0 * y[i]  # ŵ_s − a0 y
+        _gemv(mbb, xs[:ns], soil_rhs)
+        iterations, status = newton_buildings(
+            soil_rhs, ug, dt, a0, a1, a2, a3, tol, max_iter, bm, bk1, bfy, balpha, bstart,
+            bplat, bc, slin, ub, vb, ab, plastic, work, kmat)
+        stats[0] += iterations
+        stats[1] = max(stats[1], iterations)
+        if status != CONVERGED:
+            stats[2] = status
+            stats[3] = n + 1
+            return
+        scratch = work[8]  # the Newton correction row is free after convergence
+        for i in range(nb):
+            scratch[i] = -ub[i]
+        _gemv_t(gt, scratch, y, True)  # q_D = y − G q_b
+        for i in range(ns):
+            a_new = a0 * (y[i] - us[i]) - a2 * vs[i] - a3 * as_[i]
+            vs[i] += 0.5 * dt * (as_[i] + a_new)
+            as_[i] = a_new
+            us[i] = y[i]
+        _gemv(bb, as_, out_a[n + 1])
+        for i in range(nb):
+            out_a[n + 1, i] += ug[bplat[i]] + ab[i]
+            out_u[n + 1, i] = ub[i]
+            out_drift[n + 1, i] = work[2, i]
+            out_shear[n + 1, i] = work[3, i]
+        _gemv(tread, us, out_plat[n + 1])
+        if out_us.shape[0] > 0:
+            for i in range(ns):
+                out_us[n + 1, i] = us[i]
+                out_vs[n + 1, i] = vs[i]
+            for i in range(nb):
+                out_vb[n + 1, i] = vb[i]
