@@ -1,0 +1,164 @@
+"""Independent reference: the same 2-D system, full order, in OpenSees (DESIGN §6).
+
+OpenSees builds the soil from the same grid (``quad`` PlaneStrain of thickness W, lumped mass,
+``equalDOF`` tied sides, fixed bottom), makes each platform top rigid with stiff
+``elasticBeamColumn``s between ndf-3 twins of its top nodes, and stands each building as a
+stick of ``twoNodeLink``s (axial and rotation rigid, shear the storey spring) on the twin at
+the platform centre. It shares no code with rtdst's solvers, reduction or coupling: only the
+node coordinates and element materials of the mesh are read from rtdst.
+
+Known differences, each small for the paper's light buildings: OpenSees' mass-proportional
+building damping acts on velocities relative to the bedrock, rtdst's on velocities relative to
+the moving base (DESIGN §2.3, about 1 % NRMS); the platform top is exactly rigid in OpenSees
+and only stiff in rtdst.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from rtdst.config import paper_config, with_overrides
+
+ops = pytest.importorskip("openseespy.opensees", reason="openseespy needs libblas3 liblapack3")
+
+RIGID = 5e10  # N/m or N·m/rad: 1e4 × the storey stiffness, far below the 1e12 precision trap
+
+
+def _config():
+    return with_overrides(paper_config(), {
+        "soil.dimension": 2,
+        "soil.element_size": 2.0,
+        "soil.lateral_boundary": "tied",
+        "soil.mass": "lumped",
+        "ground_motion.travelling_wave.soil_load": "uniform",
+        "ground_motion.travelling_wave.attenuation": 1.0,
+        "ground_motion.travelling_wave.velocity": 1e9,
+        "ground_motion.duration": 10.0,
+        "analysis.rate_hz": 512.0,
+        "reduction.target_participation": 0.95,
+        "buildings[0].role": "numerical",
+    })
+
+
+def _opensees_run(cfg, fe, model, exc) -> dict[str, np.ndarray]:
+    """Top-floor displacement relative to the rocking base, per building, from OpenSees."""
+    ops.wipe()
+    ops.model("basic", "-ndm", 2, "-ndf", 2)
+    xz = fe.node_coords
+    tol = 1e-6
+    for i, (x, z) in enumerate(xz):
+        ops.node(i + 1, float(x), float(z))
+        if z < tol:
+            ops.fix(i + 1, 1, 1)
+    left = np.flatnonzero((xz[:, 0] < tol) & (xz[:, 1] > tol))
+    for i in left:
+        j = np.flatnonzero((np.abs(xz[:, 0] - fe.length) < tol)
+                           & (np.abs(xz[:, 1] - xz[i, 1]) < tol))[0]
+        ops.equalDOF(int(i + 1), int(j + 1), 1, 2)
+    lam, mu, rho = fe.element_lambda, fe.element_mu, fe.element_density
+    materials: dict[tuple[float, float], int] = {}
+    quads = []
+    for e, nodes in enumerate(fe.mesh.t.T):
+        e_mod = float(mu[e] * (3 * lam[e] + 2 * mu[e]) / (lam[e] + mu[e]))
+        nu = float(lam[e] / (2 * (lam[e] + mu[e])))
+        key = (round(e_mod, 3), round(nu, 9))
+        if key not in materials:
+            materials[key] = len(materials) + 1
+            ops.nDMaterial("ElasticIsotropic", materials[key], e_mod, nu, 0.0)
+        p = xz[nodes]
+        area2 = np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1])
+        order = nodes if area2 > 0 else nodes[::-1]
+        ops.element("quad", e + 1, *[int(n + 1) for n in order], fe.width, "PlaneStrain",
+                    materials[key], 0.0, float(rho[e]))
+        quads.append(e + 1)
+    a0, a1 = model.reduction.rayleigh
+    ops.region(1, "-eleOnly", *quads, "-rayleigh", a0, a1, 0.0, 0.0)
+
+    ops.model("basic", "-ndm", 2, "-ndf", 3)
+    next_node = len(xz) + 1
+    next_ele = len(quads) + 1
+    ops.geomTransf("Linear", 1)
+    ops.uniaxialMaterial("Elastic", 1, RIGID)
+    base: dict[str, int] = {}
+    for platform in cfg.platforms:
+        top = fe.top_nodes_of(platform)
+        top = top[np.argsort(xz[top, 0])]
+        twins = []
+        for n in top:
+            ops.node(next_node, float(xz[n, 0]), float(xz[n, 1]))
+            ops.equalDOF(int(n + 1), next_node, 1, 2)
+            twins.append(next_node)
+            if abs(xz[n, 0] - platform.x) < tol:
+                base[platform.name] = next_node
+            next_node += 1
+        for i, j in itertools.pairwise(twins):
+            ops.element("elasticBeamColumn", next_ele, i, j, 1.0, 1e12, 1.0, 1)
+            next_ele += 1
+    top_floor: dict[str, tuple[int, int, float]] = {}
+    mat = 2
+    region = 2
+    for b in model.buildings:
+        below = base[b.platform]
+        bx, bz = ops.nodeCoord(below)
+        floors, links = [], []
+        for i in range(b.n):
+            ops.node(next_node, bx, bz + float(b.heights[i]))
+            ops.mass(next_node, float(b.masses[i]), 0.0, 0.0)
+            ops.uniaxialMaterial("Elastic", mat, float(b.k1[i]))
+            ops.element("twoNodeLink", next_ele, below, next_node, "-mat", 1, mat, 1,
+                        "-dir", 1, 2, 3, "-doRayleigh")
+            floors.append(next_node)
+            links.append(next_ele)
+            below = next_node
+            next_node += 1
+            next_ele += 1
+            mat += 1
+        omega = 2 * np.pi / b.fixed_base_periods()[:2]
+        c0 = 2 * b.damping_ratio * omega[0] * omega[1] / (omega[0] + omega[1])
+        c1 = 2 * b.damping_ratio / (omega[0] + omega[1])
+        ops.region(region, "-nodeOnly", *floors, "-rayleigh", c0, 0.0, 0.0, 0.0)
+        ops.region(region + 1, "-eleOnly", *links, "-rayleigh", 0.0, c1, 0.0, 0.0)
+        region += 2
+        top_floor[b.name] = (floors[-1], base[b.platform], float(b.heights[-1]))
+
+    acc = exc.platform[:, 0]
+    ops.timeSeries("Path", 1, "-dt", exc.dt, "-values", *acc.tolist())
+    ops.pattern("UniformExcitation", 1, 1, "-accel", 1)
+    ops.constraints("Transformation")
+    ops.numberer("RCM")
+    ops.system("BandGeneral")
+    ops.algorithm("Linear", "-factorOnce")
+    ops.integrator("Newmark", 0.5, 0.25)
+    ops.analysis("Transient")
+    out = {name: np.zeros(acc.size) for name in top_floor}
+    for k in range(1, acc.size):
+        assert ops.analyze(1, exc.dt) == 0, f"OpenSees failed at step {k}"
+        for name, (top, bnode, h) in top_floor.items():
+            # a counter-clockwise base rotation θ moves a point h above it by −h θ in x
+            out[name][k] = (ops.nodeDisp(top, 1) - ops.nodeDisp(bnode, 1)
+                            + h * ops.nodeDisp(bnode, 3))
+    ops.wipe()
+    return out
+
+
+@pytest.mark.slow
+def test_reduced_branch_model_matches_full_order_opensees():
+    """Peak S1/S2 top-floor displacement of rtdst's reduced model (≥ 95 % participation)
+    within 2 % of OpenSees' full-order model, NRMS within 5 %, El Centro 0.07 g, 10 s."""
+    from rtdst.substructures.soil import build_soil
+    from rtdst.workflow import build, excitation_for, simulate
+
+    cfg = _config()
+    model = build(cfg)
+    exc = excitation_for(model)
+    ds = simulate(model, exc)
+    reference = _opensees_run(cfg, build_soil(cfg), model, exc)
+    for name, ref in reference.items():
+        ours = ds[f"{name}_displacement"].values[:, -1]
+        peak_err = abs(np.abs(ours).max() / np.abs(ref).max() - 1)
+        nrms = np.sqrt(np.mean((ours - ref) ** 2)) / np.sqrt(np.mean(ref**2))
+        assert peak_err < 0.02, f"{name}: peak differs by {100 * peak_err:.2f} %"
+        assert nrms < 0.05, f"{name}: NRMS error {100 * nrms:.2f} %"
