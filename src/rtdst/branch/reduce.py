@@ -1,0 +1,648 @@
+"""Modal reduction of the soil substructure D (paper Eq. 1–3, DESIGN §2.1).
+
+Candidate modes of ``K φ = λ M φ`` (Eq. 1) are mass-normalised (``φᵀ M φ = I``), ranked by
+their effective mass in ``x`` (``Γ_i = φ_iᵀ M r_x``, ratio ``Γ_i² / r_xᵀ M r_x``) and kept,
+largest first, until the cumulative ratio reaches the target (paper Table 3: 95 %) or a
+given count (Eq. 2). The retained basis gives ``M* = I``, ``K* = diag ω²`` and the full
+``C* = φᵀ (a0 M + a1 K + C_boundary) φ`` (Eq. 3; with boundary dashpots it is not diagonal).
+
+How the eigenproblem is solved, and why (measured on the paper's 3-D block: 10,692 nodes,
+30,294 free DOFs, viscoelastic sides, 2 cores):
+
+- **Mirror symmetry.** On the whole model one SuperLU factorisation takes ~8 s, each solve
+  ~0.1 s, and 95 % needs 160 candidates: 115 s. The block, its layers, its boundary and the
+  paper's platforms are mirror-symmetric about ``y = W/2`` and ``x = L/2``. A mirror ``S``
+  (a signed permutation of the DOFs) that commutes with ``K`` and ``M`` splits the modes into
+  ``S``-even and ``S``-odd ones; ``r_x`` has a definite parity (even for the ``y`` mirror, odd
+  for the ``x`` mirror), so modes of the other parity have ``Γ = φᵀ M r_x = 0`` exactly and
+  are never retained. The eigenproblem is therefore solved in the subspace of ``r_x``'s
+  parity, ``K_s = Qᵀ K Q`` with ``Q`` the orthonormal basis of orbit sums: its modes are
+  *exactly* the modes of the full model that can participate (same 14 modes, same
+  frequencies). The mirrors are found numerically (mid-planes of the node bounding box,
+  horizontal axes) and used only if ``S K Sᵀ = K`` and ``S M Sᵀ = M`` to round-off and
+  ``S r_x = ±r_x``; otherwise the full model is solved. The paper's block becomes a quarter
+  (7,497 DOFs: LU ~0.7 s, solve ~10 ms, 40 candidates, 2–5 s in all). For the same count
+  the subspace's candidates reach higher frequencies than the full model's, so with a count
+  the ranking may pick a participating mode the full model's pool did not reach.
+  (The dropped ``x``-even modes, platforms moving in opposition, have no ``x`` participation:
+  the ranking of the paper drops them too; the static correction restores their static part.)
+- **Shift-invert Lanczos** (ARPACK ``eigsh``), ``σ = 0`` (the bottom is fixed), one SuperLU
+  factorisation reused through ``OPinv``. Candidates come in batches of 40: when they do not
+  reach the target, the next batch is computed on the operator deflated by the modes found
+  (``(I − Φ Φᵀ M) K⁻¹``), so growing never repeats work. With a fixed count ``m`` the
+  ``min(2 m, max_candidates)`` lowest modes are the candidates. Problems of at most 300 DOFs,
+  or asking for more than half of the modes, are solved densely.
+
+The optional static (residual-flexibility) correction augments the basis with ``K⁻¹ f`` for
+the platform interface loads ``f = T_jᵀ e`` (unit force and moment) and the earthquake
+pattern ``M r_x``, M-orthogonalised against the modes, followed by a Rayleigh–Ritz step so
+that the basis keeps ``M* = I``, ``K* = diag ω²``; ``K⁻¹ f`` is exact (assembled from the
+mirror subspaces). The platforms' static flexibility ``T K⁻¹ Tᵀ`` is then exact (to 1e-13);
+with the 95 % modes alone it is far too stiff: on the paper's 3-D soil 73 % low in
+translation and 99 % in rocking (2-D: 42 % and 96 %).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, NoReturn
+
+import numpy as np
+import scipy.linalg as la
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.spatial import cKDTree
+
+if TYPE_CHECKING:
+    from rtdst.config import SystemConfig
+
+Progress = Callable[[str, float], None] | None
+
+_DENSE_LIMIT = 300          # solve eigenproblems of at most this many DOFs densely
+_BATCH = 40                 # candidates per Lanczos batch (ncv = 2 b + 1)
+_SYMMETRY_RTOL = 1e-10      # relative Frobenius tolerance of the mirror commutation checks
+_ORTHO_RTOL = 1e-10         # static vectors below this relative M-norm are dependent
+
+
+class ReductionError(RuntimeError):
+    """The modal reduction cannot meet what the configuration asks for."""
+
+
+@dataclass(frozen=True)
+class DofLayout:
+    """Where each (free) DOF lives; it lets :func:`find_symmetry` look for mirrors.
+
+    ``owner[node * dim + component]`` is the free DOF that carries that nodal displacement
+    (−1 if fixed); several nodal displacements may share one free DOF (tied sides).
+    """
+
+    coords: np.ndarray      # (n_nodes, dim), x first, vertical last
+    owner: np.ndarray       # (n_nodes * dim,) free DOF index or −1
+    node: np.ndarray        # (n_dofs,) a node of each free DOF
+    component: np.ndarray   # (n_dofs,) its component: 0 = x, then y (3-D), vertical last
+
+    @classmethod
+    def from_nodes(cls, coords: np.ndarray, node: np.ndarray,
+                   component: np.ndarray) -> DofLayout:
+        """Each free DOF is the displacement ``component`` of ``node``."""
+        coords = np.asarray(coords, dtype=float)
+        node, component = np.asarray(node), np.asarray(component)
+        owner = np.full(coords.size, -1)
+        owner[node * coords.shape[1] + component] = np.arange(node.size)
+        return cls(coords, owner, node, component)
+
+    @classmethod
+    def from_expansion(cls, coords: np.ndarray, P: sp.sparray) -> DofLayout | None:
+        """From a 0/1 expansion ``u_full = P u_free`` with node-interleaved full DOFs.
+
+        (scikit-fem's ``ElementVector`` numbering, ``node * dim + component``); ``None`` if
+        ``P`` is not of that kind.
+        """
+        coords = np.asarray(coords, dtype=float)
+        n_full = coords.size
+        P = sp.csc_array(P)
+        if P.shape[0] != n_full:
+            P = sp.csc_array(P.T)
+        if P.shape[0] != n_full or not np.allclose(P.data, 1.0):
+            return None
+        counts = np.diff(P.indptr)
+        rows = np.bincount(P.indices, minlength=n_full)
+        if np.any(counts == 0) or np.any(rows > 1):
+            return None
+        owner = np.full(n_full, -1)
+        owner[P.indices] = np.repeat(np.arange(P.shape[1]), counts)
+        first = P.indices[P.indptr[:-1]]
+        dim = coords.shape[1]
+        return cls(coords, owner, first // dim, first % dim)
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Every candidate mode computed (frequency order): the data of the mode table."""
+
+    frequencies_hz: np.ndarray
+    ratio: np.ndarray
+
+
+@dataclass
+class ModalBasis:
+    """Result of :func:`modal_reduction` on plain matrices (Eq. 2–3), frequency order."""
+
+    omega: np.ndarray               # (m,) rad/s
+    shapes: np.ndarray              # (n, m), φᵀ M φ = I
+    damping: np.ndarray             # (m, m) C* = φᵀ C_D φ, full
+    rayleigh: tuple[float, float]   # (a0, a1)
+    participation: np.ndarray       # (m,) Γ_i² / r_xᵀ M r_x
+    total_mass: float               # r_xᵀ M r_x
+    candidates: Candidates
+    is_static: np.ndarray           # (m,) True for static-correction (Ritz) vectors
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------------------------
+# mirror symmetry
+
+
+@dataclass(frozen=True)
+class _Mirror:
+    """Signed permutation ``S e_i = sign_i e_{perm_i}`` (an involution) of a mirror plane."""
+
+    axis: int
+    position: float
+    perm: np.ndarray
+    sign: np.ndarray
+
+    def apply(self, v: np.ndarray) -> np.ndarray:
+        return self.sign * v[self.perm]
+
+    def commutes(self, a: sp.sparray) -> bool:
+        a = sp.csr_array(a)
+        d = sp.diags_array(self.sign)
+        diff = d @ a[self.perm][:, self.perm] @ d - a
+        return _fro(diff) <= _SYMMETRY_RTOL * _fro(a)
+
+
+def _fro(a: sp.sparray) -> float:
+    a = sp.csr_array(a)
+    return float(np.sqrt(np.sum(a.data**2)))
+
+
+def _mirror(layout: DofLayout, axis: int, position: float) -> _Mirror | None:
+    coords = layout.coords
+    reflected = coords.copy()
+    reflected[:, axis] = 2.0 * position - reflected[:, axis]
+    tol = 1e-7 * max(float(np.ptp(coords, axis=0).max()), 1.0)
+    dist, image = cKDTree(coords).query(reflected, distance_upper_bound=tol)
+    if not np.all(np.isfinite(dist)):
+        return None
+    dim = coords.shape[1]
+    perm = layout.owner[image[layout.node] * dim + layout.component]
+    if np.any(perm < 0) or np.any(perm[perm] != np.arange(perm.size)):
+        return None
+    sign = np.where(layout.component == axis, -1.0, 1.0)
+    return _Mirror(axis, float(position), perm, sign)
+
+
+@dataclass
+class _Symmetry:
+    """Commuting mirrors of (K, M) and ``r_x``'s parity under each (+1 even, −1 odd)."""
+
+    mirrors: list[_Mirror]
+    parity: tuple[float, ...]
+
+    def describe(self) -> list[str]:
+        names = "xyz"
+        return [f"{names[m.axis]} = {m.position:g} ({'even' if p > 0 else 'odd'})"
+                for m, p in zip(self.mirrors, self.parity, strict=True)]
+
+    def characters(self) -> list[tuple[float, ...]]:
+        """All parity combinations, ``r_x``'s first."""
+        out = [self.parity]
+        for bits in range(1 << len(self.mirrors)):
+            c = tuple(-1.0 if bits >> i & 1 else 1.0 for i in range(len(self.mirrors)))
+            if c != self.parity:
+                out.append(c)
+        return out
+
+    def basis(self, character: tuple[float, ...]) -> sp.csc_array:
+        """Orthonormal basis ``Q`` of ``{v : S_i v = c_i v}`` (orbit sums, disjoint supports)."""
+        n = self.mirrors[0].perm.size
+        elems = [(np.arange(n), np.ones(n), 1.0)]
+        for m, c in zip(self.mirrors, character, strict=True):
+            elems += [(m.perm[p], s * m.sign[p], x * c) for p, s, x in elems]
+        reps = np.flatnonzero(np.min([p for p, _, _ in elems], axis=0) == np.arange(n))
+        rows = np.concatenate([p[reps] for p, _, _ in elems])
+        vals = np.concatenate([x * s[reps] for _, s, x in elems])
+        cols = np.tile(np.arange(reps.size), len(elems))
+        q = sp.csc_array(sp.coo_array((vals, (rows, cols)), shape=(n, reps.size)))
+        q.sum_duplicates()
+        q.eliminate_zeros()
+        norms = np.sqrt(np.asarray(q.multiply(q).sum(axis=0)).ravel())
+        keep = np.flatnonzero(norms > 0)
+        return sp.csc_array(q[:, keep] @ sp.diags_array(1.0 / norms[keep]))
+
+
+def find_symmetry(layout: DofLayout, K: sp.sparray, M: sp.sparray,
+                  r: np.ndarray) -> _Symmetry | None:
+    """Mirror planes (horizontal mid-planes of the node bounding box) that ``K``, ``M`` obey."""
+    coords = layout.coords
+    mirrors: list[_Mirror] = []
+    parity: list[float] = []
+    rnorm = float(np.linalg.norm(r))
+    for axis in range(coords.shape[1] - 1):
+        mid = 0.5 * (coords[:, axis].min() + coords[:, axis].max())
+        mirror = _mirror(layout, axis, mid)
+        if mirror is None:
+            continue
+        image = mirror.apply(r)
+        p = 1.0 if float(image @ r) >= 0 else -1.0
+        if np.linalg.norm(image - p * r) > _SYMMETRY_RTOL * rnorm:
+            continue
+        if mirror.commutes(K) and mirror.commutes(M):
+            mirrors.append(mirror)
+            parity.append(p)
+    return _Symmetry(mirrors, tuple(parity)) if mirrors else None
+
+
+# --------------------------------------------------------------------------------------------
+# eigen solution
+
+
+class _Factor:
+    """One SuperLU factorisation of ``K − σ M``: ``σ = 0``, or just below 0 if K is singular."""
+
+    def __init__(self, K: sp.sparray, M: sp.sparray):
+        self.sigma = 0.0
+        try:
+            self.lu = spla.splu(sp.csc_array(K), permc_spec="COLAMD")
+        except RuntimeError:    # singular (a rigid-body mode): shift below the spectrum
+            self.sigma = -1e-8 * np.abs(K.diagonal()).mean() / np.abs(M.diagonal()).mean()
+            self.lu = spla.splu(sp.csc_array(K - self.sigma * M), permc_spec="COLAMD")
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        return self.lu.solve(np.asarray(b, dtype=float))
+
+
+class _Eigen:
+    """Lowest eigenpairs of ``(K, M)``, computed incrementally (deflated batches)."""
+
+    def __init__(self, K: sp.sparray, M: sp.sparray):
+        self.K = sp.csc_array(K)
+        self.M = sp.csc_array(M)
+        self.n = K.shape[0]
+        self.lam = np.zeros(0)
+        self.phi = np.zeros((self.n, 0))
+        self.factor: _Factor | None = None
+        self.factor_seconds = 0.0
+        self._dense: tuple[np.ndarray, np.ndarray] | None = None
+
+    def grow(self, k: int) -> None:
+        """Have the ``k`` lowest modes (``k ≤ n``)."""
+        k = min(k, self.n)
+        have = self.lam.size
+        if k <= have:
+            return
+        if self.n <= _DENSE_LIMIT or k > self.n // 2:      # most of the spectrum: dense
+            if self._dense is None:
+                self._dense = la.eigh(self.K.toarray(), self.M.toarray())
+            lam, phi = self._dense[0][:k], self._dense[1][:, :k]
+        else:
+            lam, phi = self.lam, self.phi
+            while lam.size < k:
+                more_lam, more_phi = self._batch(min(_BATCH, k - lam.size), phi)
+                lam = np.concatenate([lam, more_lam])
+                phi = np.hstack([phi, more_phi])
+        order = np.argsort(lam, kind="stable")
+        self.lam, self.phi = lam[order], _mass_normalise(phi[:, order], self.M)
+
+    def _batch(self, b: int, found: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The ``b`` lowest modes M-orthogonal to ``found``: Lanczos on the deflated operator."""
+        if self.factor is None:
+            t0 = time.perf_counter()
+            self.factor = _Factor(self.K, self.M)
+            self.factor_seconds = time.perf_counter() - t0
+        factor, M = self.factor, self.M
+        free = self.n - found.shape[1]
+        if b >= free - 1:       # ARPACK needs k < n: finish densely in the complement
+            return self._complement_dense(found)
+
+        def opinv(x: np.ndarray) -> np.ndarray:
+            y = factor.solve(np.ravel(x))
+            if found.shape[1]:
+                y -= found @ (found.T @ (M @ y))
+            return y
+
+        op = spla.LinearOperator((self.n, self.n), matvec=opinv, dtype=float)
+        v0 = opinv(np.random.default_rng(1).standard_normal(self.n))
+        ncv = min(free, max(2 * b + 1, b + 24))
+        lam, phi = spla.eigsh(self.K, k=b, M=M, sigma=factor.sigma, OPinv=op, which="LM",
+                              ncv=ncv, v0=v0)
+        return lam, phi
+
+    def _complement_dense(self, found: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        kd, md = self.K.toarray(), self.M.toarray()
+        if found.shape[1]:
+            basis = la.null_space(found.T @ md)
+        else:
+            basis = np.eye(self.n)
+        lam, x = la.eigh(basis.T @ kd @ basis, basis.T @ md @ basis)
+        return lam, basis @ x
+
+
+def _mass_normalise(phi: np.ndarray, M: sp.sparray) -> np.ndarray:
+    scale = np.sqrt(np.einsum("ij,ij->j", phi, M @ phi))
+    return phi / scale
+
+
+def effective_mass_ratio(phi: np.ndarray, M: sp.sparray, r: np.ndarray) -> np.ndarray:
+    """Effective-mass ratio ``Γ_i² / (rᵀ M r)``, ``Γ_i = φ_iᵀ M r`` (mass-normalised φ)."""
+    mr = M @ r
+    return (phi.T @ mr) ** 2 / float(r @ mr)
+
+
+def select_modes(ratio: np.ndarray, target: float,
+                 modes: int | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+    """Indices of the retained modes, largest ratio first, and the cumulative ratio.
+
+    Modes are kept until the cumulative ratio reaches ``target`` or, if given, exactly
+    ``modes``; ``None`` if the candidates cannot reach the target (or are fewer than ``modes``).
+    """
+    order = np.argsort(-ratio, kind="stable")
+    cumulative = np.cumsum(ratio[order])
+    if modes is not None:
+        if modes > ratio.size:
+            return None
+        n = modes
+    else:
+        if cumulative.size == 0 or cumulative[-1] < target * (1 - 1e-12):
+            return None
+        n = int(np.searchsorted(cumulative, target * (1 - 1e-12))) + 1
+    return order[:n], cumulative[:n]
+
+
+def rayleigh_coefficients(zeta: float, f1: float, f2: float) -> tuple[float, float]:
+    """``(a0, a1)`` of ``C = a0 M + a1 K`` with ratio ζ at ``f1`` and ``f2`` (Hz)."""
+    w1, w2 = 2 * np.pi * f1, 2 * np.pi * f2
+    return 2 * zeta * w1 * w2 / (w1 + w2), 2 * zeta / (w1 + w2)
+
+
+# --------------------------------------------------------------------------------------------
+# static correction
+
+
+class _StaticSolver:
+    """``K⁻¹ F`` assembled from the mirror subspaces (one LU each, made when first needed)."""
+
+    def __init__(self, K: sp.sparray, symmetry: _Symmetry | None, first: _Factor | None,
+                 first_basis: sp.csc_array | None):
+        self.K = sp.csc_array(K)
+        self.symmetry = symmetry
+        self._factors: dict[tuple[float, ...], tuple[sp.csc_array | None, Any]] = {}
+        if first is not None and first.sigma == 0.0:        # the LU of K itself: reuse it
+            key = symmetry.parity if symmetry is not None else ()
+            self._factors[key] = (first_basis, first)
+
+    def _factor(self, character: tuple[float, ...],
+                q: sp.csc_array | None) -> tuple[sp.csc_array | None, Any]:
+        if character not in self._factors:
+            ks = self.K if q is None else sp.csc_array(q.T @ self.K @ q)
+            self._factors[character] = (q, spla.splu(sp.csc_array(ks), permc_spec="COLAMD"))
+        return self._factors[character]
+
+    def solve(self, F: np.ndarray) -> np.ndarray:
+        if self.symmetry is None:
+            _, lu = self._factor((), None)
+            return lu.solve(F)
+        out = np.zeros_like(F)
+        scale = np.linalg.norm(F)
+        for character in self.symmetry.characters():
+            stored = self._factors.get(character)
+            q = stored[0] if stored is not None else self.symmetry.basis(character)
+            part = q.T @ F
+            if np.linalg.norm(part) <= 1e-12 * scale:
+                continue
+            q, lu = self._factor(character, q)
+            out += q @ lu.solve(part)
+        return out
+
+
+def _static_augment(K: sp.sparray, M: sp.sparray, phi: np.ndarray,
+                    static: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ritz step on ``[φ, ψ]``, ψ = static vectors M-orthogonalised against φ."""
+    norm0 = np.sqrt(np.einsum("ij,ij->j", static, M @ static))
+    for _ in range(2):      # classical Gram–Schmidt, twice
+        static = static - phi @ (phi.T @ (M @ static))
+    norm = np.sqrt(np.einsum("ij,ij->j", static, M @ static))
+    new = norm > np.sqrt(_ORTHO_RTOL) * norm0          # not already in the span of φ
+    if not np.any(new):
+        lam = np.einsum("ij,ij->j", phi, K @ phi)
+        return np.sqrt(np.maximum(lam, 0.0)), phi, np.zeros(phi.shape[1], dtype=bool)
+    static = static[:, new] / norm[new]                 # unit M-norm: loads of any units
+    w, v = la.eigh(static.T @ (M @ static))
+    keep = w > _ORTHO_RTOL * max(float(w.max(initial=0.0)), np.finfo(float).tiny)
+    psi = static @ (v[:, keep] / np.sqrt(w[keep]))
+    basis = np.hstack([phi, psi])
+    k_red = basis.T @ (K @ basis)
+    m_red = basis.T @ (M @ basis)
+    lam, x = la.eigh(0.5 * (k_red + k_red.T), 0.5 * (m_red + m_red.T))
+    shapes = _mass_normalise(basis @ x, M)
+    # a Ritz vector is "static" when it lies mostly in the span of ψ
+    is_static = np.sum(x[phi.shape[1]:, :] ** 2, axis=0) > 0.5 * np.sum(x**2, axis=0)
+    return np.sqrt(np.maximum(lam, 0.0)), shapes, is_static
+
+
+# --------------------------------------------------------------------------------------------
+# the reduction
+
+
+def modal_reduction(K: sp.sparray, M: sp.sparray, r_x: np.ndarray,
+                    C_boundary: sp.sparray | None = None, *, target: float = 0.95,
+                    modes: int | None = None, max_candidates: int = 400,
+                    damping_ratio: float = 0.05, damping_frequencies: Sequence[float] = (),
+                    static_loads: np.ndarray | None = None,
+                    layout: DofLayout | None = None) -> ModalBasis:
+    """Reduce ``(K, M, C_boundary)`` to the retained modes (paper Eq. 1–3, DESIGN §2.1).
+
+    ``r_x`` is the influence vector of a unit ``x`` translation. Candidates are the lowest
+    modes (in ``r_x``'s mirror subspace when ``layout`` reveals a symmetry), grown up to
+    ``max_candidates`` until the target is met; a :class:`ReductionError` says what was
+    reached otherwise. ``static_loads`` (``n × s``), if given, switches on the static
+    correction with these load patterns plus ``M r_x``. Rayleigh ratio ``damping_ratio`` at
+    ``damping_frequencies`` (Hz; one or two values) or else at the lowest and highest retained
+    eigenmode.
+    """
+    t_start = time.perf_counter()
+    K, M = sp.csc_array(K), sp.csc_array(M)
+    r_x = np.asarray(r_x, dtype=float)
+    symmetry = find_symmetry(layout, K, M, r_x) if layout is not None else None
+    q = symmetry.basis(symmetry.parity) if symmetry is not None else None
+    eig = _Eigen(K, M) if q is None else _Eigen(q.T @ K @ q, q.T @ M @ q)
+    r_sub = r_x if q is None else q.T @ r_x
+
+    if modes is not None:
+        want = min(max(modes, min(2 * modes, max_candidates)), eig.n)
+    else:
+        want = min(_BATCH, max_candidates, eig.n)
+    while True:
+        eig.grow(want)
+        ratio = effective_mass_ratio(eig.phi, eig.M, r_sub)
+        chosen = select_modes(ratio, target, modes)
+        if chosen is not None:
+            break
+        if eig.lam.size >= min(max_candidates, eig.n):
+            _short(ratio, eig, target, modes, max_candidates, symmetry)
+        want = min(eig.lam.size + _BATCH, max_candidates, eig.n)
+    t_eigen = time.perf_counter()
+
+    keep = np.sort(chosen[0])
+    lam = eig.lam[keep]
+    phi = eig.phi[:, keep] if q is None else q @ eig.phi[:, keep]
+    omega = np.sqrt(np.maximum(lam, 0.0))
+    freqs = (np.asarray(damping_frequencies, dtype=float) if len(damping_frequencies)
+             else omega[[0, -1]] / (2 * np.pi))
+    a0, a1 = rayleigh_coefficients(damping_ratio, float(freqs[0]), float(freqs[-1]))
+
+    is_static = np.zeros(omega.size, dtype=bool)
+    if static_loads is not None:
+        solver = _StaticSolver(K, symmetry, eig.factor, q)
+        loads = np.column_stack([np.asarray(static_loads, dtype=float).reshape(K.shape[0], -1),
+                                 M @ r_x])
+        omega, phi, is_static = _static_augment(K, M, phi, solver.solve(loads))
+    t_static = time.perf_counter()
+
+    c_full = a0 * M + a1 * K
+    if C_boundary is not None:
+        c_full = c_full + sp.csc_array(C_boundary)
+    damping = phi.T @ (c_full @ phi)
+    cand = Candidates(eig.lam.clip(min=0.0) ** 0.5 / (2 * np.pi), np.asarray(ratio))
+    info: dict[str, Any] = {
+        "solver_dofs": eig.n,
+        "symmetry": symmetry.describe() if symmetry is not None else [],
+        "factorisation_s": eig.factor_seconds,
+        "eigen_s": t_eigen - t_start,
+        "static_s": t_static - t_eigen,
+        "n_candidates": int(eig.lam.size),
+    }
+    return ModalBasis(
+        omega=omega,
+        shapes=phi,
+        damping=0.5 * (damping + damping.T),
+        rayleigh=(float(a0), float(a1)),
+        participation=effective_mass_ratio(phi, M, r_x),
+        total_mass=float(r_x @ (M @ r_x)),
+        candidates=cand,
+        is_static=is_static,
+        info=info,
+    )
+
+
+def _short(ratio: np.ndarray, eig: _Eigen, target: float, modes: int | None,
+           max_candidates: int, symmetry: _Symmetry | None) -> NoReturn:
+    where = f" (in the mirror subspace {', '.join(symmetry.describe())})" if symmetry else ""
+    fmax = np.sqrt(max(float(eig.lam[-1]), 0.0)) / (2 * np.pi)
+    if modes is not None:
+        raise ReductionError(
+            f"reduction.modes = {modes} asks for more modes than the {eig.lam.size} candidates "
+            f"that exist{where}; lower reduction.modes")
+    raise ReductionError(
+        f"the {eig.lam.size} candidate modes computed{where}, up to {fmax:.3g} Hz, reach "
+        f"{float(np.sum(ratio)):.2%} x-mass participation, short of the target "
+        f"{target:.2%}; raise reduction.max_candidates (now {max_candidates}), lower "
+        f"reduction.target_participation, or fix the count with reduction.modes")
+
+
+# --------------------------------------------------------------------------------------------
+# the soil substructure
+
+
+@dataclass
+class ReducedSoil:
+    """The reduced soil D as :mod:`rtdst.branch.model` uses it (modes in frequency order).
+
+    ``readout[name] = T_j φ`` (``2 × m``, DESIGN §2.2); ``node_mass_modes`` holds the rows of
+    ``M P φ`` at each node's ``x`` DOF, so that ``F*_D = −node_mass_modesᵀ · w`` for nodal
+    load weights ``w`` (paper Eq. 13); ``participation`` is ``Γ_i² / r_xᵀ M r_x`` per mode,
+    ``total_mass = r_xᵀ M r_x`` over the free DOFs.
+    """
+
+    omega: np.ndarray
+    shapes: np.ndarray
+    damping: np.ndarray
+    rayleigh: tuple[float, float]
+    readout: dict[str, np.ndarray]
+    node_x: np.ndarray
+    node_mass_modes: np.ndarray
+    participation: np.ndarray
+    total_mass: float
+    candidates: Candidates
+    static_correction: bool
+    n_dofs: int
+    is_static: np.ndarray
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_modes(self) -> int:
+        return int(self.omega.size)
+
+    @property
+    def frequencies_hz(self) -> np.ndarray:
+        return self.omega / (2 * np.pi)
+
+    @property
+    def ranking(self) -> np.ndarray:
+        """Mode indices by decreasing participation (the paper's ranking, §3.3.2)."""
+        return np.argsort(-self.participation, kind="stable")
+
+    @property
+    def cumulative(self) -> np.ndarray:
+        """Cumulative participation in ranking order; the last value is the retained total."""
+        return np.cumsum(self.participation[self.ranking])
+
+    def mode_table(self) -> list[dict[str, Any]]:
+        """Rows (rank, index, frequency, ratio, cumulative, static) in ranking order."""
+        f, cum = self.frequencies_hz, self.cumulative
+        return [
+            {"rank": rank + 1, "index": int(i) + 1, "frequency_hz": float(f[i]),
+             "ratio": float(self.participation[i]), "cumulative": float(cum[rank]),
+             "static": bool(self.is_static[i])}
+            for rank, i in enumerate(self.ranking)
+        ]
+
+
+def soil_layout(soil: Any) -> DofLayout | None:
+    """The DOF layout of a :class:`~rtdst.substructures.soil.SoilFE` (``None`` if unknown)."""
+    layout = DofLayout.from_expansion(soil.node_coords, soil.P)
+    if layout is None:
+        return None
+    r = np.asarray(soil.x_influence, dtype=float)
+    if r.shape != layout.component.shape or not np.allclose(r, layout.component == 0):
+        return None
+    return layout
+
+
+def reduce_soil(cfg: SystemConfig, soil: Any, readouts: dict[str, np.ndarray]) -> ReducedSoil:
+    """Reduce the FE soil ``soil`` as ``cfg.reduction`` says (paper Eq. 1–3).
+
+    ``readouts[name]`` is ``T_j`` (``2 × n_dofs``) of each platform; with
+    ``cfg.reduction.static_correction`` the loads ``T_jᵀ e`` enter the static correction.
+    """
+    red = cfg.reduction
+    static = None
+    if red.static_correction and readouts:
+        static = np.hstack([_dense(t).T for t in readouts.values()])
+    basis = modal_reduction(
+        soil.K, soil.M, np.asarray(soil.x_influence, dtype=float), _boundary(soil),
+        target=red.target_participation, modes=red.modes, max_candidates=red.max_candidates,
+        damping_ratio=cfg.soil.damping.ratio, damping_frequencies=cfg.soil.damping.frequencies,
+        static_loads=static, layout=soil_layout(soil),
+    )
+    phi = basis.shapes
+    return ReducedSoil(
+        omega=basis.omega,
+        shapes=phi,
+        damping=basis.damping,
+        rayleigh=basis.rayleigh,
+        readout={name: np.asarray(t @ phi) for name, t in readouts.items()},
+        node_x=np.asarray(soil.node_coords, dtype=float)[:, 0].copy(),
+        node_mass_modes=np.asarray(soil.mass_x_rows(phi)),
+        participation=basis.participation,
+        total_mass=basis.total_mass,
+        candidates=basis.candidates,
+        static_correction=static is not None,
+        n_dofs=int(soil.n_dofs),
+        is_static=basis.is_static,
+        info=basis.info,
+    )
+
+
+def _dense(a: np.ndarray | sp.sparray) -> np.ndarray:
+    return a.toarray() if sp.issparse(a) else np.asarray(a, dtype=float)
+
+
+def _boundary(soil: Any) -> sp.sparray | None:
+    c = getattr(soil, "C_boundary", None)
+    if c is None or (sp.issparse(c) and c.nnz == 0):
+        return None
+    return sp.csc_array(c)
