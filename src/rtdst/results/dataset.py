@@ -122,17 +122,25 @@ def building_names(ds: xr.Dataset) -> list[str]:
     return [name for name in str(ds.attrs.get("buildings", "")).split(",") if name]
 
 
+#: The paper's three responses (§4.2, Figs. 11–17): name → (history, storey index).
+RESPONSES: dict[str, tuple[str, int]] = {
+    "top_displacement": ("displacement", -1),
+    "top_acceleration": ("acceleration", -1),
+    "base_shear": ("shear", 0),
+}
+
+
+def response(ds: xr.Dataset, building: str, name: str) -> np.ndarray:
+    """One of :data:`RESPONSES` of ``building`` as a 1-D history."""
+    quantity, storey = RESPONSES[name]
+    return ds[f"{building}_{quantity}"].values[:, storey]
+
+
 def peaks(ds: xr.Dataset) -> dict[str, dict[str, float]]:
     """Per building, the absolute maxima of top-floor displacement (m), top-floor absolute
     acceleration (m/s²) and ground-storey shear (N) — the peaks of the paper's Figs. 11–17."""
-    out: dict[str, dict[str, float]] = {}
-    for name in building_names(ds):
-        out[name] = {
-            "top_displacement": float(np.abs(ds[f"{name}_displacement"].values[:, -1]).max()),
-            "top_acceleration": float(np.abs(ds[f"{name}_acceleration"].values[:, -1]).max()),
-            "base_shear": float(np.abs(ds[f"{name}_shear"].values[:, 0]).max()),
-        }
-    return out
+    return {name: {key: float(np.abs(response(ds, name, key)).max()) for key in RESPONSES}
+            for name in building_names(ds)}
 
 
 def write_summary(summary: dict[str, Any], path: str | Path) -> Path:
