@@ -1,0 +1,324 @@
+"""The laboratory interface of a real-time test (issue 3 part 3; DESIGN §2.7, §5).
+
+Modelled on OpenFresco's split of *setup* (what is connected: step, channels, limits) and
+*control* (sending commands, reading back): a :class:`Lab` is opened with a :class:`LabSetup`,
+then each loop step sends one table command and reads one :class:`Measurement`::
+
+    lab.open(LabSetup(dt=1/1024, n_floors=4, n_steps=n, limits=TableLimits(displacement=0.1)))
+    for k in range(n):
+        lab.command(k, a_cmd)        # horizontal table acceleration for t_k (m/s²)
+        meas = lab.measure()         # the response at t_k
+    lab.close()
+
+Timing convention: ``measure()`` after ``command(k, ·)`` returns the physical substructure's
+state at ``t_k`` — the response to every command up to and including step ``k`` as the table
+delivered it (any delay or actuator lag is the lab's, and is what the test compensates).
+
+Limits (:class:`TableLimits`) apply to the command and to its running double integral
+(trapezoidal, the reference a table controller would follow), checked on every command
+*before* it reaches the table; a violation raises :class:`LimitExceeded` naming the limit.
+:meth:`Lab.safe_command` bypasses them: it is what a ramp-down uses once the test has
+stopped. Step numbers must be consecutive (``0, 1, 2, …``).
+
+The :class:`Measurement` a lab returns is the lab's own buffer, refreshed in place by each
+step (no allocation per step): copy what you keep.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from numba import njit
+
+
+class LabError(RuntimeError):
+    """The laboratory cannot go on (lost connection, bad data, failed emulation, …)."""
+
+
+class LabTimeout(LabError):
+    """The laboratory did not answer within its time limit."""
+
+    def __init__(self, what: str, timeout_s: float, step: int | None = None) -> None:
+        where = "" if step is None else f" at step {step}"
+        super().__init__(f"lab timeout{where}: no {what} within {timeout_s * 1e3:.3g} ms")
+        self.what = what
+        self.timeout_s = timeout_s
+        self.step = step
+
+
+class LimitExceeded(LabError):
+    """A table limit would be exceeded; nothing beyond it was sent to the table."""
+
+    UNITS: ClassVar[dict[str, str]] = {"acceleration": "m/s²", "velocity": "m/s",
+                                       "displacement": "m"}
+
+    def __init__(self, limit: str, value: float, bound: float, step: int) -> None:
+        unit = self.UNITS.get(limit, "")
+        super().__init__(f"table {limit} limit exceeded at step {step}: |{value:.6g}| {unit} > "
+                         f"{bound:.6g} {unit}")
+        self.limit = limit
+        self.value = value
+        self.bound = bound
+        self.step = step
+
+
+class InvalidMeasurement(LabError):
+    """A measured value is NaN or infinite."""
+
+    def __init__(self, channel: str, value: float, step: int) -> None:
+        super().__init__(f"non-finite measurement at step {step}: {channel} = {value}")
+        self.channel = channel
+        self.value = value
+        self.step = step
+
+
+@dataclass(frozen=True)
+class TableLimits:
+    """Shaking-table limits (``inf`` = none): peak acceleration (m/s²), velocity (m/s),
+    displacement (m)."""
+
+    acceleration: float = math.inf
+    velocity: float = math.inf
+    displacement: float = math.inf
+
+    def __post_init__(self) -> None:
+        for name in ("acceleration", "velocity", "displacement"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"table {name} limit must be positive, got {getattr(self, name)}")
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.acceleration, self.velocity, self.displacement])
+
+
+LIMIT_NAMES = ("acceleration", "velocity", "displacement")
+
+
+@dataclass(frozen=True)
+class LabSetup:
+    """What the loop connects: step ``dt`` (s), ``n_floors`` of the physical building,
+    ``n_steps`` planned (``None`` = open-ended), table ``limits``, building ``name``."""
+
+    dt: float
+    n_floors: int
+    n_steps: int | None = None
+    limits: TableLimits = TableLimits()
+    building: str = "S1"
+
+    def __post_init__(self) -> None:
+        if not self.dt > 0.0:
+            raise ValueError(f"dt must be positive, got {self.dt}")
+        if self.n_floors < 1:
+            raise ValueError(f"n_floors must be ≥ 1, got {self.n_floors}")
+
+
+class Measurement:
+    """One step's readings, views into a flat buffer ``[a_floor (n), a_table, x_table,
+    v_table, u_floor (n)]``.
+
+    - ``floor_acceleration`` — absolute floor accelerations (m/s²), bottom-up, ``(n,)``
+    - ``table_acceleration`` — achieved table acceleration (m/s²)
+    - ``table_displacement`` / ``table_velocity`` — table motion (m, m/s)
+    - ``floor_displacement`` — floor displacements relative to the table (m) or ``None``
+    """
+
+    __slots__ = ("_floor_disp", "buffer", "floor_acceleration", "floor_displacement_view", "n",
+                 "step")
+
+    def __init__(self, n_floors: int, has_floor_displacement: bool = True) -> None:
+        self.n = n_floors
+        self.buffer = np.zeros(2 * n_floors + 3)
+        self.floor_acceleration = self.buffer[:n_floors]
+        self.floor_displacement_view = self.buffer[n_floors + 3:]
+        self._floor_disp = has_floor_displacement
+        self.step = -1
+
+    @property
+    def table_acceleration(self) -> float:
+        return float(self.buffer[self.n])
+
+    @property
+    def table_displacement(self) -> float:
+        return float(self.buffer[self.n + 1])
+
+    @property
+    def table_velocity(self) -> float:
+        return float(self.buffer[self.n + 2])
+
+    @property
+    def floor_displacement(self) -> np.ndarray | None:
+        return self.floor_displacement_view if self._floor_disp else None
+
+    def copy(self) -> Measurement:
+        out = Measurement(self.n, self._floor_disp)
+        out.buffer[:] = self.buffer
+        out.step = self.step
+        return out
+
+    def __repr__(self) -> str:
+        return (f"Measurement(step={self.step}, floor_acceleration={self.floor_acceleration}, "
+                f"table_acceleration={self.table_acceleration:.6g})")
+
+
+@njit(cache=True, nogil=True)
+def first_nonfinite(buf: np.ndarray) -> int:
+    """Index of the first NaN/inf in ``buf`` or −1."""
+    for i in range(buf.size):
+        if not math.isfinite(buf[i]):
+            return i
+    return -1
+
+
+def validate_measurement(m: Measurement, step: int | None = None) -> None:
+    """Raise :class:`InvalidMeasurement` naming the channel and step if a value is NaN/inf."""
+    i = first_nonfinite(m.buffer)
+    if i < 0:
+        return
+    n = m.n
+    if i < n:
+        channel = f"floor_acceleration[{i}]"
+    elif i == n:
+        channel = "table_acceleration"
+    elif i == n + 1:
+        channel = "table_displacement"
+    elif i == n + 2:
+        channel = "table_velocity"
+    else:
+        if not m._floor_disp:
+            return
+        channel = f"floor_displacement[{i - n - 3}]"
+    raise InvalidMeasurement(channel, float(m.buffer[i]), m.step if step is None else step)
+
+
+# --------------------------------------------------------------------------- limit check
+@njit(cache=True, nogil=True)
+def limit_check(limits: np.ndarray, ref: np.ndarray, cmd: float, dt: float, first: bool) -> int:
+    """Check ``cmd`` and advance the reference motion ``ref = [a, v, x]`` (trapezoid).
+
+    Returns 0 (accepted, ``ref`` advanced), or 1/2/3 for the acceleration/velocity/
+    displacement limit (``ref`` unchanged; ``ref`` slots 3–4 hold the offending value and
+    bound). ``first``: the first command of a test (reference starts at rest).
+    """
+    if not math.isfinite(cmd) or abs(cmd) > limits[0]:
+        ref[3] = cmd
+        ref[4] = limits[0]
+        return 1
+    a0 = 0.0 if first else ref[0]
+    v0 = 0.0 if first else ref[1]
+    x0 = 0.0 if first else ref[2]
+    if first:
+        v1 = 0.0
+        x1 = 0.0
+    else:
+        v1 = v0 + 0.5 * dt * (a0 + cmd)
+        x1 = x0 + dt * v0 + 0.25 * dt * dt * (a0 + cmd)
+    if abs(v1) > limits[1]:
+        ref[3] = v1
+        ref[4] = limits[1]
+        return 2
+    if abs(x1) > limits[2]:
+        ref[3] = x1
+        ref[4] = limits[2]
+        return 3
+    ref[0] = cmd
+    ref[1] = v1
+    ref[2] = x1
+    return 0
+
+
+class Lab(ABC):
+    """A laboratory as the real-time loop sees it (OpenFresco-like setup/control split).
+
+    Subclasses implement :meth:`_open`, :meth:`_command`, :meth:`measure`, :meth:`_close`.
+    This base class holds the setup, enforces consecutive steps, and checks the limits.
+    """
+
+    name = "lab"
+
+    def __init__(self) -> None:
+        self.setup: LabSetup | None = None
+        self._step = -1
+        self._ref = np.zeros(5)
+        self._limits = TableLimits().as_array()
+
+    # ------------------------------------------------------------------ interface
+    def open(self, setup: LabSetup) -> None:
+        """Connect and prepare for a test described by ``setup``; state at rest."""
+        self.setup = setup
+        self._limits = setup.limits.as_array()
+        self._ref[:] = 0.0
+        self._step = -1
+        self._open(setup)
+
+    def command(self, step: int, table_acceleration: float) -> None:
+        """Send the table acceleration for ``t_step`` (m/s²) after checking the limits."""
+        setup = self._require_open()
+        if step != self._step + 1:
+            raise LabError(f"{self.name}: command for step {step} but the next step is "
+                           f"{self._step + 1} (steps must be consecutive)")
+        if not math.isfinite(table_acceleration):
+            raise LabError(f"{self.name}: non-finite table command {table_acceleration} at "
+                           f"step {step}")
+        code = limit_check(self._limits, self._ref, table_acceleration, setup.dt, step == 0)
+        if code:
+            raise LimitExceeded(LIMIT_NAMES[code - 1], float(self._ref[3]),
+                                float(self._ref[4]), step)
+        self._command(step, table_acceleration)
+        self._step = step
+
+    def safe_command(self, step: int, table_acceleration: float) -> None:
+        """Send a command without limit checks (ramp-down after a stop); any later step."""
+        self._require_open()
+        if step <= self._step:
+            step = self._step + 1
+        self._command(step, table_acceleration)
+        self._step = step
+
+    @abstractmethod
+    def measure(self) -> Measurement:
+        """The measurement of the last commanded step (the lab's buffer: copy to keep)."""
+
+    def close(self) -> None:
+        """Release the laboratory (idempotent)."""
+        if self.setup is not None:
+            self._close()
+        self.setup = None
+
+    # ------------------------------------------------------------------ for subclasses
+    @abstractmethod
+    def _open(self, setup: LabSetup) -> None: ...
+
+    @abstractmethod
+    def _command(self, step: int, table_acceleration: float) -> None: ...
+
+    def _close(self) -> None:
+        return None
+
+    def warmup(self) -> None:
+        """Compile the lab's kernels before the clock starts (override when there are any)."""
+        first_nonfinite(np.zeros(3))
+        limit_check(np.full(3, np.inf), np.zeros(5), 0.0, 1e-3, True)
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def last_step(self) -> int:
+        return self._step
+
+    @property
+    def reference(self) -> tuple[float, float, float]:
+        """Last accepted command and its integrated velocity and displacement."""
+        return float(self._ref[0]), float(self._ref[1]), float(self._ref[2])
+
+    def _require_open(self) -> LabSetup:
+        if self.setup is None:
+            raise LabError(f"{self.name}: not open (call open(setup) first)")
+        return self.setup
+
+    def __enter__(self) -> Lab:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

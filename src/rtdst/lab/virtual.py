@@ -1,0 +1,682 @@
+"""Virtual laboratory: the physical building emulated on an emulated shaking table (issue 3
+part 4; DESIGN §2.7, paper §3.4).
+
+Signal chain of one step (every effect switchable in :class:`TableModel`)::
+
+    command c_k ─► pure delay d ─► servo H_s(s) ─► band 0.1–50 Hz ─► a_s (reference)
+                   (ring buffer,   (2nd order,      (2nd-order
+                    linear interp.) 20 Hz, ζ 0.7)    Butterworth HP, LP)
+                                                         │ control–structure interaction
+       table + specimen:  a_t = a_s − ë,  M q̈ + C q̇ + f(q) = −M 1 a_t
+                                                         │
+       accelerometers aᵢ = a_t + q̈ᵢ and a_t ─► + noise (Gaussian, seeded) ─► quantiser (LSB)
+
+- **Actuator dynamics**: ``H_s = ω²/(s² + 2ζωs + ω²)`` (ω = 2π·20 Hz, ζ = 0.7: −3 dB near 20 Hz,
+  equivalent low-frequency delay ``2ζ/ω ≈ 11 ms``); the band limit is a 2nd-order Butterworth
+  high-pass at 0.1 Hz and low-pass at 50 Hz (paper §3.4: "frequency range 0.1–50 Hz"). The
+  cascade is one small state-space model discretised exactly (first-order hold, like the
+  delayed command it receives). ``a_s`` is what the bare table would do.
+- **Pure delay** (default 10 ms): a ring buffer, linear interpolation for fractional delays.
+- **Control–structure interaction** — force-loop model. The table (mass ``m_t``: the paper's
+  60 kN platform, ``60e3/9.81`` kg) is driven by the actuator force
+  ``F = (m_t + M_s) a_s + m_t (2ζ_c ω_c ė + ω_c² e)``: a feed-forward tuned for the *rigid*
+  payload (table + specimen mass ``M_s``) plus the table's tracking loop (displacement and
+  velocity feedback, bandwidth ``ω_c``, default 20 Hz like the servo model it stands for,
+  ζ_c 0.7) on the tracking error
+  ``e = x_s − x_t`` (``x_s`` the reference displacement of ``a_s``). The specimen pushes back
+  with its base shear ``V_b = Σ mᵢ (a_t + q̈ᵢ)``; ``m_t a_t = F − V_b`` gives
+
+      (m_t + M_s) ë + m_t (2ζ_c ω_c ė + ω_c² e) − Σ mᵢ q̈ᵢ = 0,      a_t = a_s − ë,
+
+  which joins the specimen's equations as one more (linear) degree of freedom; the coupled
+  mass matrix ``[[m_t + M_s, −mᵀ], [−m, M]]`` is positive definite. A rigid specimen is
+  followed exactly; the flexible specimen's inertia pulls the table near its resonance (the
+  classic notch at the specimen's fixed-base frequency, and an amplification at the coupled
+  table–specimen mode above it, damped by the tracking loop; ``ω_c = 0`` is a pure force
+  drive, where that mode is damped by the specimen alone). For the paper's S1 (6.6 t on the
+  6.1 t platen) the default loop lowers the top-floor RMS response to broadband input by
+  about 12 %; at 5 Hz it would halve it, and a pure force drive amplifies the table 3×.
+- **Specimen**: shear building, Newmark average acceleration + Newton–Raphson on bilinear
+  storeys (:mod:`rtdst.substructures.hysteresis`), Rayleigh damping on relative velocities;
+  at rest at ``t_0`` (initial acceleration from equilibrium) — the monolithic solver's scheme,
+  so that :meth:`VirtualLab.ideal` reproduces it to integration accuracy.
+- **Sensors**: absolute floor accelerations and the table acceleration get Gaussian noise of
+  RMS ``noise_rms`` (splitmix64 + Box–Muller, seeded: reproducible) then quantisation to
+  ``lsb``; table displacement/velocity and floor displacements (rel. to the table) are exact.
+
+With every effect off (:meth:`TableModel.ideal`) the achieved table acceleration equals the
+command exactly. One step is one numba kernel over arrays allocated at :meth:`open`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numba import njit, uint64
+
+from rtdst.lab.base import Lab, LabError, LabSetup, Measurement, first_nonfinite, limit_check
+from rtdst.realtime.soil_step import discretize
+
+try:  # the building developer's kernels (same semantics as the fallbacks below)
+    from rtdst.substructures.hysteresis import bilinear_storeys, floor_forces
+except ImportError:  # pragma: no cover - only while that module is absent
+    @njit(cache=True, nogil=True)
+    def bilinear_storeys(drift, k1, fy, alpha, plastic, shear_out, tangent_out, plastic_out):
+        for i in range(drift.size):
+            d = drift[i]
+            trial = k1[i] * (d - plastic[i])
+            if trial > fy[i]:
+                p = d - fy[i] / k1[i]
+                kt = alpha * k1[i]
+            elif trial < -fy[i]:
+                p = d + fy[i] / k1[i]
+                kt = alpha * k1[i]
+            else:
+                p = plastic[i]
+                kt = k1[i]
+            plastic_out[i] = p
+            shear_out[i] = alpha * k1[i] * d + (1.0 - alpha) * k1[i] * (d - p)
+            tangent_out[i] = kt
+
+    @njit(cache=True, nogil=True)
+    def floor_forces(shear, out):
+        n = shear.size
+        for i in range(n - 1):
+            out[i] = shear[i] - shear[i + 1]
+        if n > 0:
+            out[n - 1] = shear[n - 1]
+
+
+TABLE_MASS_PAPER = 60e3 / 9.81  # kg, paper §3.4 "platform weight 60 kN"
+
+
+@dataclass(frozen=True)
+class Specimen:
+    """The physical building as the lab emulates it (bottom-up arrays, SI units).
+
+    ``masses`` floor masses, ``k1`` initial storey stiffness, ``fy`` storey yield force
+    (``inf`` = elastic), ``alpha`` hardening ratio ``K2/K1``, ``damping`` the ``n × n`` damping
+    matrix on velocities relative to the table, ``heights`` floor heights above the base.
+    """
+
+    masses: np.ndarray
+    k1: np.ndarray
+    fy: np.ndarray
+    alpha: float
+    damping: np.ndarray
+    heights: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        n = np.asarray(self.masses).size
+        for name in ("masses", "k1", "fy"):
+            arr = np.asarray(getattr(self, name), float).ravel()
+            if arr.size != n:
+                raise ValueError(f"specimen {name} has {arr.size} entries, expected {n}")
+            object.__setattr__(self, name, arr)
+        if np.any(self.masses <= 0) or np.any(self.k1 <= 0) or np.any(self.fy <= 0):
+            raise ValueError("specimen masses, stiffness and yield forces must be positive")
+        if not 0.0 <= self.alpha <= 1.0:
+            raise ValueError(f"hardening ratio alpha must be in [0, 1], got {self.alpha}")
+        c = np.asarray(self.damping, float)
+        if c.shape != (n, n):
+            raise ValueError(f"specimen damping must be {n}×{n}, got {c.shape}")
+        object.__setattr__(self, "damping", c)
+        object.__setattr__(self, "alpha", float(self.alpha))
+
+    @property
+    def n(self) -> int:
+        return self.masses.size
+
+    @property
+    def total_mass(self) -> float:
+        return float(self.masses.sum())
+
+    @classmethod
+    def from_building(cls, b) -> Specimen:
+        """From a :class:`rtdst.substructures.building.ShearBuilding` (same parameters)."""
+        return cls(np.array(b.masses, float), np.array(b.k1, float), np.array(b.fy, float),
+                   float(b.alpha), np.array(b.damping_matrix, float),
+                   np.array(b.heights, float))
+
+    @classmethod
+    def shear(cls, masses, stiffness, yield_force=None, alpha: float = 0.01,
+              damping_ratio: float = 0.02, heights=None) -> Specimen:
+        """Explicit parameters; Rayleigh damping ``damping_ratio`` at fixed-base modes 1, 2."""
+        from rtdst.substructures.building import rayleigh_damping, shear_stiffness_matrix
+
+        m = np.asarray(masses, float)
+        k = np.asarray(stiffness, float)
+        fy = np.full(m.size, np.inf) if yield_force is None else np.asarray(yield_force, float)
+        c = rayleigh_damping(np.diag(m), shear_stiffness_matrix(k), damping_ratio)
+        return cls(m, k, fy, alpha, c, None if heights is None else np.asarray(heights, float))
+
+
+@dataclass(frozen=True)
+class TableModel:
+    """The emulated shaking table; each effect off with its switch / zero value.
+
+    ``delay`` pure delay (s, 0 = off); ``servo`` 2nd-order actuator model of natural frequency
+    ``servo_frequency`` (Hz) and damping ``servo_damping``; ``band`` (high-pass, low-pass)
+    corner frequencies (Hz) or ``None``; ``csi`` control–structure interaction with a table of
+    mass ``table_mass`` (kg) under a tracking loop of ``csi_loop_frequency`` (Hz, 0 = pure
+    force drive) and ``csi_loop_damping``; accelerometer ``noise_rms`` (m/s²) and ``lsb``
+    (m/s², 0 = no quantisation), ``seed`` of the noise.
+    """
+
+    delay: float = 0.010
+    servo: bool = True
+    servo_frequency: float = 20.0
+    servo_damping: float = 0.7
+    band: tuple[float, float] | None = (0.1, 50.0)
+    csi: bool = True
+    table_mass: float = TABLE_MASS_PAPER
+    csi_loop_frequency: float = 20.0
+    csi_loop_damping: float = 0.7
+    noise_rms: float = 0.01
+    lsb: float = 4.0 * 9.81 / 2**16  # 16-bit ADC over ±2 g
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.delay < 0:
+            raise ValueError(f"delay must be ≥ 0, got {self.delay}")
+        if self.servo and not (self.servo_frequency > 0 and self.servo_damping > 0):
+            raise ValueError("servo frequency and damping must be positive")
+        if self.band is not None and not (0 <= self.band[0] < self.band[1]):
+            raise ValueError(f"band must be (low, high) with 0 ≤ low < high, got {self.band}")
+        if not self.table_mass > 0:
+            raise ValueError(f"table mass must be positive, got {self.table_mass}")
+        if self.csi_loop_frequency < 0 or self.csi_loop_damping < 0:
+            raise ValueError("csi loop frequency and damping must be ≥ 0")
+        if self.noise_rms < 0 or self.lsb < 0:
+            raise ValueError("noise_rms and lsb must be ≥ 0")
+
+    @classmethod
+    def ideal(cls) -> TableModel:
+        """Every effect off: the table follows the command exactly, sensors are perfect."""
+        return cls(delay=0.0, servo=False, band=None, csi=False, noise_rms=0.0, lsb=0.0)
+
+    def with_(self, **changes) -> TableModel:
+        return replace(self, **changes)
+
+
+# --------------------------------------------------------------------------- filter chain
+def _second_order(omega: float, zeta: float, kind: str):
+    """2nd-order section in scaled states ``[y_L, ẏ_L/ω]`` (y_L the low-pass response)."""
+    a = np.array([[0.0, omega], [-omega, -2.0 * zeta * omega]])
+    b = np.array([[0.0], [omega]])
+    if kind == "low":
+        c = np.array([[1.0, 0.0]])
+        d = np.array([[0.0]])
+    else:  # high-pass s²/(s²+2ζωs+ω²) = 1 − (ω² + 2ζωs)/(…) = 1 − y_L − 2ζ ẏ_L/ω
+        c = np.array([[-1.0, -2.0 * zeta]])
+        d = np.array([[1.0]])
+    return a, b, c, d
+
+
+def _series(first, second):
+    a1, b1, c1, d1 = first
+    a2, b2, c2, d2 = second
+    n1, n2 = a1.shape[0], a2.shape[0]
+    a = np.zeros((n1 + n2, n1 + n2))
+    a[:n1, :n1] = a1
+    a[n1:, :n1] = b2 @ c1
+    a[n1:, n1:] = a2
+    b = np.vstack([b1, b2 @ d1])
+    c = np.hstack([d2 @ c1, c2])
+    return a, b, c, d2 @ d1
+
+
+def table_filter(table: TableModel):
+    """Continuous ``(A, B, C, D)`` from the delayed command to ``a_s`` (``None`` if no filter)."""
+    sections = []
+    if table.servo:
+        sections.append(_second_order(2 * np.pi * table.servo_frequency, table.servo_damping,
+                                      "low"))
+    if table.band is not None:
+        lo, hi = table.band
+        if lo > 0:
+            sections.append(_second_order(2 * np.pi * lo, 1 / math.sqrt(2), "high"))
+        if math.isfinite(hi):
+            sections.append(_second_order(2 * np.pi * hi, 1 / math.sqrt(2), "low"))
+    if not sections:
+        return None
+    sys = sections[0]
+    for s in sections[1:]:
+        sys = _series(sys, s)
+    return sys
+
+
+# --------------------------------------------------------------------------- kernels
+_GOLDEN = uint64(0x9E3779B97F4A7C15)
+_MIX1 = uint64(0xBF58476D1CE4E5B9)
+_MIX2 = uint64(0x94D049BB133111EB)
+
+
+@njit(cache=True, nogil=True)
+def _splitmix64(rng):
+    s = rng[0] + _GOLDEN
+    rng[0] = s
+    z = s
+    z = (z ^ (z >> uint64(30))) * _MIX1
+    z = (z ^ (z >> uint64(27))) * _MIX2
+    return z ^ (z >> uint64(31))
+
+
+@njit(cache=True, nogil=True)
+def gaussian(rng) -> float:
+    """A standard normal deviate from the splitmix64 state ``rng`` (``uint64[1]``)."""
+    u1 = (float(_splitmix64(rng) >> uint64(11)) + 1.0) * (1.0 / 9007199254740992.0)
+    u2 = float(_splitmix64(rng) >> uint64(11)) * (1.0 / 9007199254740992.0)
+    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+
+
+@njit(cache=True, nogil=True)
+def _cholesky_solve(a, b, x) -> bool:
+    """Solve ``a x = b`` for SPD ``a`` (overwritten by its Cholesky factor); False if not SPD."""
+    n = b.size
+    for j in range(n):
+        s = a[j, j]
+        for k in range(j):
+            s -= a[j, k] * a[j, k]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        a[j, j] = d
+        for i in range(j + 1, n):
+            t = a[i, j]
+            for k in range(j):
+                t -= a[i, k] * a[j, k]
+            a[i, j] = t / d
+    for i in range(n):
+        t = b[i]
+        for k in range(i):
+            t -= a[i, k] * x[k]
+        x[i] = t / a[i, i]
+    for i in range(n - 1, -1, -1):
+        t = x[i]
+        for k in range(i + 1, n):
+            t -= a[k, i] * x[k]
+        x[i] = t / a[i, i]
+    return True
+
+
+# par slots
+_DT, _ND, _OFF, _NOISE, _LSB, _TOL, _MAXIT, _ALPHA, _KTAB = range(9)
+_NPAR = 10
+# sc (scalar state) slots
+_HEAD, _UPREV, _AT, _VT, _XT, _STARTED, _ITER, _AS = range(8)
+_NSC = 8
+# sst rows (length n1 = n + off; DOF 0 is the table tracking error e when off = 1):
+#   x, v, a, plastic, shear (plastic/shear use the last n entries)
+# wvec rows: drift, shear, tangent, p_trial, force, resid, dq, x_new, a_new, v_new
+_NW = 10
+
+
+@njit(cache=True, nogil=True)
+def virtual_lab_step(par, dbuf, fphi, fg, fc, load, mbig, cbig, k1, fy, sst, fx, sc,
+                     wmat, wvec, rng, meas, truth, cmd) -> int:
+    """One step of the virtual lab for command ``cmd``; fills ``truth`` and ``meas``.
+
+    DOFs ``x = [e, q]`` with CSI (``e`` the table's tracking error, ``a_t = a_s − ë``) or
+    ``x = q`` without; ``mbig ẍ + cbig ẋ + [k_t e, f(q)] = −load · a_s``.
+    Returns the Newton iterations (≥ 0), −1 if Newton did not converge, −2 if the Newton
+    matrix is not positive definite. Buffers: ``[a_floor (n), a_table, x_table, v_table,
+    u_floor (n)]``.
+    """
+    n1 = load.size
+    off = int(par[_OFF])
+    n = n1 - off
+    dt = par[_DT]
+    first = sc[_STARTED] == 0.0
+    # --- pure delay (ring buffer, linear interpolation)
+    nd = par[_ND]
+    if nd > 0.0:
+        nb = dbuf.size
+        head = (int(sc[_HEAD]) + 1) % nb
+        sc[_HEAD] = head
+        dbuf[head] = cmd
+        i = math.floor(nd)
+        f = nd - i
+        u = (1.0 - f) * dbuf[(head - i) % nb] + f * dbuf[(head - i - 1) % nb]
+    else:
+        u = cmd
+    # --- actuator + band filter (exact FOH), at rest at t_0
+    nf = fx.size
+    if nf > 0:
+        if first:
+            for i in range(nf):
+                fx[i] = 0.0
+        else:
+            up = sc[_UPREV]
+            for i in range(nf):
+                s = fg[i, 0] * up + fg[i, 1] * u
+                for j in range(nf):
+                    s += fphi[i, j] * fx[j]
+                fc[nf + 1 + i] = s  # scratch slots after C and D
+            for i in range(nf):
+                fx[i] = fc[nf + 1 + i]
+        a_s = fc[nf] * u
+        for i in range(nf):
+            a_s += fc[i] * fx[i]
+    else:
+        a_s = u
+    sc[_UPREV] = u
+    sc[_AS] = a_s
+    # --- specimen (+ table tracking error), Newmark average acceleration + Newton
+    x = sst[0]
+    v = sst[1]
+    acc = sst[2]
+    plastic = sst[3, off:]
+    drift = wvec[0, :n]
+    shear = wvec[1, :n]
+    tangent = wvec[2, :n]
+    ptrial = wvec[3, :n]
+    force = wvec[4]
+    resid = wvec[5]
+    dq = wvec[6]
+    xn = wvec[7]
+    an = wvec[8]
+    vn = wvec[9]
+    ktab = par[_KTAB]
+    iters = 0
+    if first:
+        for i in range(n1):
+            x[i] = 0.0
+            v[i] = 0.0
+            sst[3, i] = 0.0
+            sst[4, i] = 0.0
+            resid[i] = -load[i] * a_s
+            for j in range(n1):
+                wmat[i, j] = mbig[i, j]
+        if not _cholesky_solve(wmat, resid, acc):
+            return -2
+    else:
+        c1 = 4.0 / (dt * dt)
+        c2 = 2.0 / dt
+        c3 = 4.0 / dt
+        tol = par[_TOL]
+        maxit = int(par[_MAXIT])
+        alpha = par[_ALPHA]
+        for i in range(n1):
+            xn[i] = x[i] + dt * v[i] + 0.5 * dt * dt * acc[i]
+        converged = False
+        while True:
+            drift[0] = xn[off]
+            for i in range(1, n):
+                drift[i] = xn[off + i] - xn[off + i - 1]
+            bilinear_storeys(drift, k1, fy, alpha, plastic, shear, tangent, ptrial)
+            floor_forces(shear, force[off:])
+            if off:
+                force[0] = ktab * xn[0]
+            for i in range(n1):
+                an[i] = c1 * (xn[i] - x[i]) - c3 * v[i] - acc[i]
+                vn[i] = c2 * (xn[i] - x[i]) - v[i]
+            rmax = 0.0
+            ref = 0.0
+            for i in range(n1):
+                inert = 0.0
+                damp = 0.0
+                for j in range(n1):
+                    inert += mbig[i, j] * an[j]
+                    damp += cbig[i, j] * vn[j]
+                ld = load[i] * a_s
+                r = inert + damp + force[i] + ld
+                resid[i] = -r
+                rmax = max(rmax, abs(r))
+                ref = max(ref, abs(inert), abs(damp), abs(force[i]), abs(ld))
+            if rmax <= tol * ref:
+                converged = True
+                break
+            if iters >= maxit:
+                break
+            # Newton matrix c1 M + c2 C + K_t (tridiagonal shear stiffness, + k_t on e)
+            for i in range(n1):
+                for j in range(n1):
+                    wmat[i, j] = c1 * mbig[i, j] + c2 * cbig[i, j]
+            if off:
+                wmat[0, 0] += ktab
+            for i in range(n):
+                ii = off + i
+                wmat[ii, ii] += tangent[i]
+                if i + 1 < n:
+                    wmat[ii, ii] += tangent[i + 1]
+                    wmat[ii, ii + 1] -= tangent[i + 1]
+                    wmat[ii + 1, ii] -= tangent[i + 1]
+            if not _cholesky_solve(wmat, resid, dq):
+                return -2
+            dmax = 0.0
+            qmax = 0.0
+            for i in range(n1):
+                xn[i] += dq[i]
+                dmax = max(dmax, abs(dq[i]))
+                qmax = max(qmax, abs(xn[i]))
+            iters += 1
+            if dmax <= 1e-13 * qmax:  # converged to rounding: the residual is noise now
+                drift[0] = xn[off]
+                for i in range(1, n):
+                    drift[i] = xn[off + i] - xn[off + i - 1]
+                bilinear_storeys(drift, k1, fy, alpha, plastic, shear, tangent, ptrial)
+                for i in range(n1):
+                    an[i] = c1 * (xn[i] - x[i]) - c3 * v[i] - acc[i]
+                    vn[i] = c2 * (xn[i] - x[i]) - v[i]
+                converged = True
+                break
+        if not converged:
+            return -1
+        for i in range(n1):
+            x[i] = xn[i]
+            v[i] = vn[i]
+            acc[i] = an[i]
+        for i in range(n):
+            plastic[i] = ptrial[i]
+            sst[4, off + i] = shear[i]
+    # --- table motion (a_t = a_s − ë with CSI), trapezoidal like Newmark
+    a_t = a_s - acc[0] if off else a_s
+    if first:
+        v_t = 0.0
+        x_t = 0.0
+    else:
+        a_old = sc[_AT]
+        v_old = sc[_VT]
+        v_t = v_old + 0.5 * dt * (a_old + a_t)
+        x_t = sc[_XT] + dt * v_old + 0.25 * dt * dt * (a_old + a_t)
+    sc[_AT] = a_t
+    sc[_VT] = v_t
+    sc[_XT] = x_t
+    sc[_STARTED] = 1.0
+    sc[_ITER] = iters
+    # --- sensors
+    for i in range(n):
+        truth[i] = a_t + acc[off + i]
+        truth[n + 3 + i] = x[off + i]
+    truth[n] = a_t
+    truth[n + 1] = x_t
+    truth[n + 2] = v_t
+    noise = par[_NOISE]
+    lsb = par[_LSB]
+    for i in range(2 * n + 3):
+        meas[i] = truth[i]
+    for i in range(n + 1):
+        val = truth[i]
+        if noise > 0.0:
+            val += noise * gaussian(rng)
+        if lsb > 0.0:
+            val = lsb * math.floor(val / lsb + 0.5)
+        meas[i] = val
+    return iters
+
+
+@dataclass
+class _Buffers:
+    par: np.ndarray
+    dbuf: np.ndarray
+    fphi: np.ndarray
+    fg: np.ndarray
+    fc: np.ndarray
+    load: np.ndarray
+    mbig: np.ndarray
+    cbig: np.ndarray
+    k1: np.ndarray
+    fy: np.ndarray
+    sst: np.ndarray
+    fx: np.ndarray
+    sc: np.ndarray
+    wmat: np.ndarray
+    wvec: np.ndarray
+    rng: np.ndarray
+    meas: np.ndarray
+    truth: np.ndarray
+    args: tuple = field(default=())
+
+
+class VirtualLab(Lab):
+    """A :class:`~rtdst.lab.base.Lab` whose physical substructure is an emulation.
+
+    ``specimen`` the building on the table; ``table`` the table model (default: every effect
+    on with the defaults of :class:`TableModel`); Newton ``tolerance`` (relative residual) and
+    ``max_iterations`` of the specimen integration.
+    """
+
+    name = "virtual"
+
+    def __init__(self, specimen: Specimen, table: TableModel | None = None, *,
+                 tolerance: float = 1e-10, max_iterations: int = 25) -> None:
+        super().__init__()
+        self.specimen = specimen
+        self.table = TableModel() if table is None else table
+        self.tolerance = float(tolerance)
+        self.max_iterations = int(max_iterations)
+        self._buf: _Buffers | None = None
+        self._meas = Measurement(specimen.n)
+        self.truth = Measurement(specimen.n)
+        self.iterations = 0
+
+    @classmethod
+    def ideal(cls, specimen: Specimen, **kw) -> VirtualLab:
+        """No delay, no actuator dynamics, no CSI, perfect sensors (DESIGN §2.7 check)."""
+        return cls(specimen, TableModel.ideal(), **kw)
+
+    # ------------------------------------------------------------------ Lab
+    def _open(self, setup: LabSetup) -> None:
+        sp = self.specimen
+        if setup.n_floors != sp.n:
+            raise LabError(f"virtual lab: setup has {setup.n_floors} floors, the specimen "
+                           f"{sp.n}")
+        self._buf = self._allocate(setup.dt)
+        self._meas.step = -1
+        self.truth.step = -1
+
+    def _allocate(self, dt: float) -> _Buffers:
+        sp, tb = self.specimen, self.table
+        n = sp.n
+        nd = tb.delay / dt
+        filt = table_filter(tb)
+        if filt is None:
+            fphi = np.zeros((0, 0))
+            fg = np.zeros((0, 2))
+            fc = np.array([1.0])
+        else:
+            a, b, c, d = filt
+            phi, g0, g1 = discretize(a, b, dt, "foh")
+            nf = a.shape[0]
+            fphi = np.ascontiguousarray(phi)
+            fg = np.ascontiguousarray(np.hstack([g0, g1]))
+            fc = np.zeros(2 * nf + 1)
+            fc[:nf] = c[0]
+            fc[nf] = d[0, 0]
+        m = sp.masses
+        if tb.csi:
+            # DOFs [e, q]: table tracking error e (a_t = a_s − ë) and the storeys
+            off = 1
+            mt = tb.table_mass
+            wc = 2 * np.pi * tb.csi_loop_frequency
+            mbig = np.zeros((n + 1, n + 1))
+            mbig[0, 0] = mt + m.sum()
+            mbig[0, 1:] = mbig[1:, 0] = -m
+            mbig[1:, 1:] = np.diag(m)
+            cbig = np.zeros((n + 1, n + 1))
+            cbig[0, 0] = 2.0 * tb.csi_loop_damping * wc * mt
+            cbig[1:, 1:] = sp.damping
+            load = np.concatenate([[0.0], m])
+            ktab = mt * wc**2
+        else:
+            off = 0
+            mbig = np.diag(m)
+            cbig = np.array(sp.damping, float)
+            load = m.copy()
+            ktab = 0.0
+        n1 = n + off
+        par = np.zeros(_NPAR)
+        par[_DT] = dt
+        par[_ND] = nd
+        par[_OFF] = off
+        par[_NOISE] = tb.noise_rms
+        par[_LSB] = tb.lsb
+        par[_TOL] = self.tolerance
+        par[_MAXIT] = self.max_iterations
+        par[_ALPHA] = sp.alpha
+        par[_KTAB] = ktab
+        buf = _Buffers(
+            par=par,
+            dbuf=np.zeros(math.floor(nd) + 3),
+            fphi=fphi, fg=fg, fc=fc,
+            load=load, mbig=np.ascontiguousarray(mbig), cbig=np.ascontiguousarray(cbig),
+            k1=sp.k1.copy(), fy=sp.fy.copy(),
+            sst=np.zeros((5, n1)), fx=np.zeros(fphi.shape[0]), sc=np.zeros(_NSC),
+            wmat=np.zeros((n1, n1)), wvec=np.zeros((_NW, n1)),
+            rng=np.array([(int(tb.seed) * 0x9E3779B97F4A7C15 + 0x632BE59BD9B4E019)
+                          % 2**64], dtype=np.uint64),
+            meas=self._meas.buffer, truth=self.truth.buffer,
+        )
+        buf.sc[_HEAD] = -1.0
+        buf.args = (buf.par, buf.dbuf, buf.fphi, buf.fg, buf.fc, buf.load, buf.mbig, buf.cbig,
+                    buf.k1, buf.fy, buf.sst, buf.fx, buf.sc, buf.wmat, buf.wvec, buf.rng,
+                    buf.meas, buf.truth)
+        return buf
+
+    def _command(self, step: int, table_acceleration: float) -> None:
+        buf = self._buf
+        code = virtual_lab_step(*buf.args, table_acceleration)
+        if code < 0:
+            what = ("did not converge" if code == -1
+                    else "met a Newton matrix that is not positive definite")
+            raise LabError(f"virtual lab: the specimen's Newton iteration {what} at step {step}")
+        self.iterations = code
+        self._meas.step = step
+        self.truth.step = step
+
+    def measure(self) -> Measurement:
+        return self._meas
+
+    # ------------------------------------------------------------------ extras
+    @property
+    def storey_shear(self) -> np.ndarray:
+        """Storey spring shears of the last step (N, view)."""
+        buf = self._buf
+        return buf.sst[4, int(buf.par[_OFF]):]
+
+    @property
+    def servo_output(self) -> float:
+        """``a_s`` of the last step: what the table would do without CSI."""
+        return float(self._buf.sc[_AS])
+
+    @property
+    def delayed_command(self) -> float:
+        """The command after the pure delay, at the last step."""
+        return float(self._buf.sc[_UPREV])
+
+    @property
+    def kernel_args(self) -> tuple:
+        """``virtual_lab_step(*kernel_args, cmd)`` — for calling from a compiled loop."""
+        return self._buf.args
+
+    def warmup(self) -> None:
+        super().warmup()
+        buf = self._allocate(1e-3)
+        args = tuple(np.copy(a) for a in buf.args)
+        virtual_lab_step(*args, 0.0)
+        virtual_lab_step(*args, 0.1)
+        first_nonfinite(np.zeros(2))
+        limit_check(np.full(3, np.inf), np.zeros(5), 0.0, 1e-3, True)
