@@ -6,10 +6,12 @@ This is the Python face of ``rtdst simulate``::
     model = rtdst.build(cfg)                  # cached reduction of the soil
     ds = rtdst.simulate(model)                # record, PGA, travelling wave from cfg
     ds = rtdst.simulate(model, rtdst.load_record("my.AT2"))
+    ts = rtdst.run_test(model, realtime=False)  # the partitioned test with the configured lab
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Literal
 
@@ -17,12 +19,17 @@ import xarray as xr
 
 from rtdst.branch.model import Progress, SystemModel, build
 from rtdst.config import SystemConfig, dumps_config
+from rtdst.lab import Lab, lab_from_config
+from rtdst.lab.factory import table_limits
 from rtdst.motion import Excitation, G, Record, make_excitation, prepare
 from rtdst.motion.processing import resample, trimmed
+from rtdst.realtime.executive import OverrunPolicy, RampDown, run_realtime
+from rtdst.realtime.partitioned import PartitionedTest
+from rtdst.realtime.results import result_of_test
 from rtdst.results import to_dataset
 from rtdst.solvers import simulate_monolithic
 
-__all__ = ["build", "excitation_for", "simulate"]
+__all__ = ["build", "excitation_for", "run_test", "simulate"]
 
 
 def excitation_for(model: SystemModel, motion: Record | None = None,
@@ -50,6 +57,56 @@ def simulate(model: SystemModel, motion: Record | Excitation | None = None,
     exc = motion if isinstance(motion, Excitation) else excitation_for(model, motion, base_dir)
     result = simulate_monolithic(model, exc, progress)
     return to_dataset(result, dumps_config(model.config), _run_attrs(model, exc, "simulation"))
+
+
+def run_test(model: SystemModel, motion: Record | Excitation | None = None, *,
+             realtime: bool = False, lab: Lab | None = None, progress: Progress = None,
+             base_dir: Path | None = None, rt_priority: int | None = None) -> xr.Dataset:
+    """The real-time test (paper §3.4): partitioned loop against the lab of ``[test]``.
+
+    Returns the simulation's Dataset layout plus the table command/achieved motion, the
+    measured and corrected accelerations, the coupling forces and the timing arrays. A test
+    that stops early (overrun, NaN, lost lab, limit) still returns every step recorded up to
+    the stop; ``attrs["stopped_because"]`` says why.
+    """
+    cfg = model.config
+    tc = cfg.test
+    exc = motion if isinstance(motion, Excitation) else excitation_for(model, motion, base_dir)
+    physical = next((b for b in model.buildings if b.role == "physical"), None)
+    if physical is None:
+        raise ValueError("a real-time test needs a building with role = 'physical'")
+    lab = lab if lab is not None else lab_from_config(cfg, physical, base_dir)
+    ideal = tc.lab == "ideal"  # no delay: nothing to compensate
+    test = PartitionedTest(model, exc, lab, coupling=tc.coupling,
+                           compensation_order=0 if ideal else tc.compensation_order,
+                           compensation_window=tc.compensation_window,
+                           delay_estimate=tc.delay_estimate, adaptive_delay=tc.adaptive_delay,
+                           limits=table_limits(cfg), force=tc.force)
+    step = test.step
+    if progress is not None and not realtime:
+        every = max(1, test.n_steps // 50)
+
+        def step(k: int) -> None:
+            test.step(k)
+            if k % every == 0:
+                progress("testing (real time off)", k / test.n_steps)
+
+    test.open()
+    try:
+        outcome = run_realtime(
+            step, test.n_steps, 1.0 / test.dt, realtime=realtime,
+            overrun=OverrunPolicy(tc.overrun_periods, tc.max_overruns),
+            ramp=RampDown(lab.safe_command, lambda: test.last_command, tc.ramp_down),
+            rt_priority=rt_priority)
+    finally:
+        test.close()
+    result = result_of_test(test, outcome)
+    attrs = _run_attrs(model, exc, "test")
+    attrs.update({"coupling": tc.coupling, "lab": cfg.test.lab,
+                  "spectral_radius": test.radius, "stopped_because": outcome.stopped_because,
+                  "completed": outcome.completed, "timing": json.dumps(outcome.timing_summary())})
+    attrs.update(result.meta)
+    return to_dataset(result, dumps_config(cfg), attrs)
 
 
 def _run_attrs(model: SystemModel, exc: Excitation, kind: str) -> dict[str, object]:

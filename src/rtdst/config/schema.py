@@ -133,6 +133,59 @@ class Analysis(_Section):
     max_newton_iterations: PositiveInt = 25
 
 
+class TableLimits(_Section):
+    """Safety limits of the shaking table, checked on every command (issue 3 part 6)."""
+
+    acceleration: Positive = 2.0 * 9.80665
+    velocity: Positive = 1.0
+    displacement: Positive = 0.5
+
+
+class VirtualLab(_Section):
+    """The emulated laboratory (DESIGN §2.7): table dynamics, delay, CSI, sensors, specimen.
+
+    The specimen is the physical building of the configuration; its ``specimen_*`` factors
+    let the emulated building differ from the numerical model of it.
+    """
+
+    delay: Annotated[float, Field(ge=0.0, le=0.2)] = 0.010
+    servo: bool = True
+    servo_frequency: Positive = 20.0
+    servo_damping: Positive = 0.7
+    band: list[Annotated[float, Field(ge=0.0)]] = Field(default_factory=lambda: [0.1, 50.0],
+                                                       max_length=2)
+    csi: bool = True
+    table_weight: Positive = 60e3
+    csi_loop_frequency: Annotated[float, Field(ge=0.0)] = 20.0
+    csi_loop_damping: Annotated[float, Field(ge=0.0)] = 0.7
+    noise_rms: Annotated[float, Field(ge=0.0)] = 0.01
+    lsb: Annotated[float, Field(ge=0.0)] = 4.0 * 9.81 / 2**16
+    seed: int = 0
+    exact_rocking: bool = False
+    specimen_stiffness_scale: Positive = 1.0
+    specimen_yield_scale: Positive = 1.0
+    specimen_mass_scale: Positive = 1.0
+    specimen_damping_ratio: Ratio | None = None
+
+
+class Test(_Section):
+    """The real-time test (paper §3.4, DESIGN §2.5, §2.7)."""
+
+    coupling: Literal["paper", "stabilised"] = "stabilised"
+    lab: Literal["virtual", "ideal", "replay"] = "virtual"
+    replay_file: str | None = None
+    compensation_order: Annotated[int, Field(ge=0, le=3)] = 2
+    compensation_window: Annotated[float, Field(gt=0.0, le=0.5)] = 0.02
+    delay_estimate: Annotated[float, Field(ge=0.0, le=0.1)] = 0.020
+    adaptive_delay: bool = True
+    overrun_periods: Positive = 1.0
+    max_overruns: Annotated[int, Field(ge=0)] = 0
+    ramp_down: Positive = 0.5
+    force: bool = False
+    limits: TableLimits = Field(default_factory=TableLimits)
+    virtual_lab: VirtualLab = Field(default_factory=VirtualLab)
+
+
 class SystemConfig(_Section):
     """The whole system: one TOML file."""
 
@@ -143,3 +196,4 @@ class SystemConfig(_Section):
     buildings: list[Building] = Field(min_length=1)
     ground_motion: GroundMotion = Field(default_factory=GroundMotion)
     analysis: Analysis = Field(default_factory=Analysis)
+    test: Test = Field(default_factory=Test)

@@ -16,6 +16,7 @@ from rtdst.lab.base import (
     TableLimits,
     validate_measurement,
 )
+from rtdst.lab.factory import lab_from_config
 from rtdst.lab.replay import ReplayLab
 from rtdst.lab.virtual import Specimen, TableModel, VirtualLab
 
@@ -32,5 +33,6 @@ __all__ = [
     "TableLimits",
     "TableModel",
     "VirtualLab",
+    "lab_from_config",
     "validate_measurement",
 ]

@@ -238,6 +238,16 @@ class Lab(ABC):
 
     name = "lab"
 
+    @property
+    def applies_rocking(self) -> bool:
+        """Whether the lab applies the platform rocking itself (an emulation can; a real,
+        horizontal-only table cannot, and the loop then uses the κ equivalence, DESIGN §2.7)."""
+        return False
+
+    def set_rocking(self, acceleration: float) -> None:
+        """Rocking acceleration φ̈ for the next command (only where :attr:`applies_rocking`)."""
+        raise LabError(f"{self.name}: this lab cannot apply rocking (horizontal table only)")
+
     def __init__(self) -> None:
         self.setup: LabSetup | None = None
         self._step = -1

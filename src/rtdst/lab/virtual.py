@@ -58,36 +58,7 @@ from numba import njit, uint64
 
 from rtdst.lab.base import Lab, LabError, LabSetup, Measurement, first_nonfinite, limit_check
 from rtdst.realtime.soil_step import discretize
-
-try:  # the building developer's kernels (same semantics as the fallbacks below)
-    from rtdst.substructures.hysteresis import bilinear_storeys, floor_forces
-except ImportError:  # pragma: no cover - only while that module is absent
-    @njit(cache=True, nogil=True)
-    def bilinear_storeys(drift, k1, fy, alpha, plastic, shear_out, tangent_out, plastic_out):
-        for i in range(drift.size):
-            d = drift[i]
-            trial = k1[i] * (d - plastic[i])
-            if trial > fy[i]:
-                p = d - fy[i] / k1[i]
-                kt = alpha * k1[i]
-            elif trial < -fy[i]:
-                p = d + fy[i] / k1[i]
-                kt = alpha * k1[i]
-            else:
-                p = plastic[i]
-                kt = k1[i]
-            plastic_out[i] = p
-            shear_out[i] = alpha * k1[i] * d + (1.0 - alpha) * k1[i] * (d - p)
-            tangent_out[i] = kt
-
-    @njit(cache=True, nogil=True)
-    def floor_forces(shear, out):
-        n = shear.size
-        for i in range(n - 1):
-            out[i] = shear[i] - shear[i + 1]
-        if n > 0:
-            out[n - 1] = shear[n - 1]
-
+from rtdst.substructures.hysteresis import bilinear_storeys, floor_forces
 
 TABLE_MASS_PAPER = 60e3 / 9.81  # kg, paper §3.4 "platform weight 60 kN"
 
@@ -306,8 +277,8 @@ def _cholesky_solve(a, b, x) -> bool:
 _DT, _ND, _OFF, _NOISE, _LSB, _TOL, _MAXIT, _ALPHA, _KTAB = range(9)
 _NPAR = 10
 # sc (scalar state) slots
-_HEAD, _UPREV, _AT, _VT, _XT, _STARTED, _ITER, _AS = range(8)
-_NSC = 8
+_HEAD, _UPREV, _AT, _VT, _XT, _STARTED, _ITER, _AS, _ROCK = range(9)
+_NSC = 9
 # sst rows (length n1 = n + off; DOF 0 is the table tracking error e when off = 1):
 #   x, v, a, plastic, shear (plastic/shear use the last n entries)
 # wvec rows: drift, shear, tangent, p_trial, force, resid, dq, x_new, a_new, v_new
@@ -315,7 +286,7 @@ _NW = 10
 
 
 @njit(cache=True, nogil=True)
-def virtual_lab_step(par, dbuf, fphi, fg, fc, load, mbig, cbig, k1, fy, sst, fx, sc,
+def virtual_lab_step(par, dbuf, fphi, fg, fc, load, hload, mbig, cbig, k1, fy, sst, fx, sc,
                      wmat, wvec, rng, meas, truth, cmd) -> int:
     """One step of the virtual lab for command ``cmd``; fills ``truth`` and ``meas``.
 
@@ -387,7 +358,7 @@ def virtual_lab_step(par, dbuf, fphi, fg, fc, load, mbig, cbig, k1, fy, sst, fx,
             v[i] = 0.0
             sst[3, i] = 0.0
             sst[4, i] = 0.0
-            resid[i] = -load[i] * a_s
+            resid[i] = -load[i] * a_s - hload[i] * sc[_ROCK]
             for j in range(n1):
                 wmat[i, j] = mbig[i, j]
         if not _cholesky_solve(wmat, resid, acc):
@@ -421,7 +392,7 @@ def virtual_lab_step(par, dbuf, fphi, fg, fc, load, mbig, cbig, k1, fy, sst, fx,
                 for j in range(n1):
                     inert += mbig[i, j] * an[j]
                     damp += cbig[i, j] * vn[j]
-                ld = load[i] * a_s
+                ld = load[i] * a_s + hload[i] * sc[_ROCK]
                 r = inert + damp + force[i] + ld
                 resid[i] = -r
                 rmax = max(rmax, abs(r))
@@ -489,7 +460,7 @@ def virtual_lab_step(par, dbuf, fphi, fg, fc, load, mbig, cbig, k1, fy, sst, fx,
     sc[_ITER] = iters
     # --- sensors
     for i in range(n):
-        truth[i] = a_t + acc[off + i]
+        truth[i] = a_t + acc[off + i] + hload[off + i] / load[off + i] * sc[_ROCK]
         truth[n + 3 + i] = x[off + i]
     truth[n] = a_t
     truth[n + 1] = x_t
@@ -516,6 +487,7 @@ class _Buffers:
     fg: np.ndarray
     fc: np.ndarray
     load: np.ndarray
+    hload: np.ndarray
     mbig: np.ndarray
     cbig: np.ndarray
     k1: np.ndarray
@@ -542,9 +514,13 @@ class VirtualLab(Lab):
     name = "virtual"
 
     def __init__(self, specimen: Specimen, table: TableModel | None = None, *,
-                 tolerance: float = 1e-10, max_iterations: int = 25) -> None:
+                 tolerance: float = 1e-10, max_iterations: int = 25,
+                 exact_rocking: bool = False) -> None:
         super().__init__()
+        if exact_rocking and specimen.heights is None:
+            raise LabError("virtual lab: exact rocking needs the specimen's floor heights")
         self.specimen = specimen
+        self.exact_rocking = bool(exact_rocking)
         self.table = TableModel() if table is None else table
         self.tolerance = float(tolerance)
         self.max_iterations = int(max_iterations)
@@ -557,6 +533,20 @@ class VirtualLab(Lab):
     def ideal(cls, specimen: Specimen, **kw) -> VirtualLab:
         """No delay, no actuator dynamics, no CSI, perfect sensors (DESIGN §2.7 check)."""
         return cls(specimen, TableModel.ideal(), **kw)
+
+    @property
+    def applies_rocking(self) -> bool:
+        """An exact-rocking emulation loads floor i with ``m_i (h_i − κ) φ̈`` on top of the
+        table's uniform motion, so each floor feels ``ü_c + h_i φ̈`` exactly; its measured
+        floor accelerations are then the true absolute ones (no κ correction needed)."""
+        return self.exact_rocking
+
+    def set_rocking(self, acceleration: float) -> None:
+        """Platform rocking acceleration φ̈ (rad/s²) for the next command."""
+        if not self.exact_rocking:
+            super().set_rocking(acceleration)
+        self._require_open()
+        self._buf.sc[_ROCK] = acceleration
 
     # ------------------------------------------------------------------ Lab
     def _open(self, setup: LabSetup) -> None:
@@ -608,6 +598,10 @@ class VirtualLab(Lab):
             load = m.copy()
             ktab = 0.0
         n1 = n + off
+        hload = np.zeros(n1)
+        if self.exact_rocking:
+            h = sp.heights
+            hload[off:] = m * (h - (m @ h) / m.sum())
         par = np.zeros(_NPAR)
         par[_DT] = dt
         par[_ND] = nd
@@ -622,7 +616,8 @@ class VirtualLab(Lab):
             par=par,
             dbuf=np.zeros(math.floor(nd) + 3),
             fphi=fphi, fg=fg, fc=fc,
-            load=load, mbig=np.ascontiguousarray(mbig), cbig=np.ascontiguousarray(cbig),
+            load=load, hload=hload, mbig=np.ascontiguousarray(mbig),
+            cbig=np.ascontiguousarray(cbig),
             k1=sp.k1.copy(), fy=sp.fy.copy(),
             sst=np.zeros((5, n1)), fx=np.zeros(fphi.shape[0]), sc=np.zeros(_NSC),
             wmat=np.zeros((n1, n1)), wvec=np.zeros((_NW, n1)),
@@ -631,7 +626,8 @@ class VirtualLab(Lab):
             meas=self._meas.buffer, truth=self.truth.buffer,
         )
         buf.sc[_HEAD] = -1.0
-        buf.args = (buf.par, buf.dbuf, buf.fphi, buf.fg, buf.fc, buf.load, buf.mbig, buf.cbig,
+        buf.args = (buf.par, buf.dbuf, buf.fphi, buf.fg, buf.fc, buf.load, buf.hload,
+                    buf.mbig, buf.cbig,
                     buf.k1, buf.fy, buf.sst, buf.fx, buf.sc, buf.wmat, buf.wvec, buf.rng,
                     buf.meas, buf.truth)
         return buf

@@ -1,0 +1,73 @@
+"""The lab a configuration asks for (``[test]``, ``[test.virtual_lab]``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from rtdst.config import SystemConfig
+from rtdst.lab.base import Lab, LabError, TableLimits
+from rtdst.lab.replay import ReplayLab
+from rtdst.lab.virtual import Specimen, TableModel, VirtualLab
+from rtdst.substructures.building import ShearBuilding
+
+
+def specimen_for(cfg: SystemConfig, building: ShearBuilding) -> Specimen:
+    """The emulated physical building: the numerical model scaled by ``specimen_*``."""
+    v = cfg.test.virtual_lab
+    return Specimen.shear(
+        building.masses * v.specimen_mass_scale,
+        building.k1 * v.specimen_stiffness_scale,
+        building.fy * v.specimen_yield_scale,
+        building.alpha,
+        building.damping_ratio if v.specimen_damping_ratio is None else v.specimen_damping_ratio,
+        heights=building.heights,
+    )
+
+
+def table_model(cfg: SystemConfig) -> TableModel:
+    """The emulated shaking table of ``[test.virtual_lab]`` (paper §3.4: 60 kN, 0.1–50 Hz)."""
+    v = cfg.test.virtual_lab
+    return TableModel(
+        delay=v.delay, servo=v.servo, servo_frequency=v.servo_frequency,
+        servo_damping=v.servo_damping, band=tuple(v.band) if len(v.band) == 2 else None,
+        csi=v.csi, table_mass=v.table_weight / 9.80665,
+        csi_loop_frequency=v.csi_loop_frequency, csi_loop_damping=v.csi_loop_damping,
+        noise_rms=v.noise_rms, lsb=v.lsb, seed=v.seed,
+    )
+
+
+def table_limits(cfg: SystemConfig) -> TableLimits:
+    lim = cfg.test.limits
+    return TableLimits(lim.acceleration, lim.velocity, lim.displacement)
+
+
+def lab_from_config(cfg: SystemConfig, building: ShearBuilding,
+                    base_dir: Path | None = None) -> Lab:
+    """``virtual`` (emulated table), ``ideal`` (no lab effects, exact rocking) or ``replay``."""
+    kind = cfg.test.lab
+    if kind == "ideal":
+        return VirtualLab.ideal(specimen_for(cfg, building), exact_rocking=True)
+    if kind == "virtual":
+        return VirtualLab(specimen_for(cfg, building), table_model(cfg),
+                          exact_rocking=cfg.test.virtual_lab.exact_rocking)
+    return replay_lab(cfg.test.replay_file, building.name, base_dir)
+
+
+def replay_lab(path: str | Path | None, building: str, base_dir: Path | None = None) -> Lab:
+    """A :class:`ReplayLab` driven by the measurements of a recorded test file."""
+    from rtdst.results import open_result
+
+    if path is None:
+        raise LabError("test.lab = 'replay' needs test.replay_file (a test's NetCDF file)")
+    path = Path(path)
+    if base_dir is not None and not path.is_absolute():
+        path = base_dir / path
+    ds = open_result(path)
+    key = f"{building}_measured_acceleration"
+    if key not in ds or "table_achieved" not in ds:
+        raise LabError(f"{path}: not a test file with measurements of {building!r} "
+                       f"(needs {key} and table_achieved)")
+    return ReplayLab(np.asarray(ds[key].values), np.asarray(ds["table_achieved"].values),
+                     floor_displacement=np.asarray(ds[f"{building}_displacement"].values))

@@ -1,0 +1,446 @@
+"""The partitioned real-time test loop (paper §2.4 Eq. 8–10, §3.4 steps 1–4; DESIGN §2.5).
+
+One step ``k`` of the loop, at ``t_k``::
+
+    1. table  ← c_k = ü_g1(t_k) + ü_c1 + κ φ̈_c1          (soil output of step k−1: the lag)
+    2. lab    → a_1 measured (absolute floor accelerations of the physical building S1)
+               a_1 += (h − κ) φ̈_c1                      (rocking-equivalence correction §2.7)
+    3. S2     ← base ü_g2(t_k) + ü_c2 + h φ̈_c2, one Newmark–Newton step → a_2   (Eq. 9–10)
+    4. soil   ← u_k = [g(t_k), V_p, Mot_p per platform], V = Σ m a, Mot = Σ m h a  (Eq. 8)
+               exact FOH state-space step x_{k−1} → x_k, output ü_c, φ̈_c at t_k
+    5. c_{k+1} from step 1, extrapolated by the estimated delay (compensation)
+
+Couplings (DESIGN §2.5):
+
+- ``paper`` — Eq. 8 as written: the soil (``M* = I``) is loaded by the buildings' *absolute*
+  accelerations, whose rigid-body part ``B_j q̈_D`` is one step old: an explicit added mass,
+  stable only while ``Σ B_jᵀ M_j B_j`` is small against the soil's modal mass;
+- ``stabilised`` — the known rigid-body added mass moves to the soil's left-hand side
+  (``M = I + Σ B_jᵀ M_j B_j``) and only the deformational part ``M_j (ü_g + q̈_j)`` — the
+  measured acceleration less the rigid-body motion that was commanded — enters the load.
+
+:func:`spectral_radius` gives the radius of the linearised coupled step (elastic buildings,
+ideal lab) for either coupling; :class:`PartitionedTest` refuses a loop whose radius exceeds
+one unless told otherwise. The per-step work is one compiled kernel (:func:`_loop_step`),
+specialised at build time on the soil's step kernel, over arrays allocated once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numba import njit
+
+from rtdst.branch.model import SystemModel
+from rtdst.lab.base import Lab, LabSetup, TableLimits, validate_measurement
+from rtdst.motion import Excitation
+from rtdst.realtime.compensation import (
+    AdaptiveDelayEstimator,
+    PolynomialExtrapolator,
+    adaptive_delay_update,
+    extrapolate_push,
+)
+from rtdst.realtime.soil_step import SoilStateSpace
+from rtdst.solvers.kernels import newton_buildings
+from rtdst.solvers.monolithic import newmark_coefficients
+from rtdst.substructures.building import ShearBuilding
+
+Coupling = Literal["paper", "stabilised"]
+
+# slots of the parameter vector
+_DT, _A0, _A1, _A2, _A3, _TOL, _MAXIT, _KAPPA, _EXACT, _STAB, _ORDER, _ADAPT, _PHYS = range(13)
+_NPAR = 13
+# fixed record columns; per-platform and per-floor blocks follow (see PartitionedTest.columns)
+_DESIRED, _SENT, _ACHIEVED, _DELAY, _ITERS = range(5)
+_NFIXED = 5
+
+OK, NEWTON_FAILED, NOT_FINITE = 0, 1, 2
+
+
+class LoopUnstable(RuntimeError):
+    """The coupled step's spectral radius exceeds one (DESIGN §2.5)."""
+
+
+def added_mass(model: SystemModel) -> np.ndarray:
+    """``Σ B_jᵀ M_j B_j`` — the rigid-body added mass of the buildings on the soil (§2.4)."""
+    ns = model.soil.size
+    out = np.zeros((ns, ns))
+    for b in model.buildings:
+        bj = model.coupling[b.name]
+        out += bj.T @ (b.masses[:, None] * bj)
+    return out
+
+
+def soil_state_space(model: SystemModel, coupling: Coupling, dt: float) -> SoilStateSpace:
+    """Eq. 8 as an exact FOH state-space model; ``stabilised`` adds ``Σ BᵀMB`` to ``M*``."""
+    extra = added_mass(model) if coupling == "stabilised" else None
+    return SoilStateSpace.for_branch(model.soil, model.platform_names, dt, added_mass=extra)
+
+
+# --------------------------------------------------------------------------- stability
+def _newmark_map(b: ShearBuilding, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Linear Newmark step ``z' = A z + E ι`` of an elastic building, ``z = [q, q̇, q̈]``."""
+    a0, a1, a2, a3 = newmark_coefficients(dt)
+    m, c, k = np.diag(b.masses), b.damping_matrix, b.stiffness_matrix
+    keff_inv = np.linalg.inv(a0 * m + a1 * c + k)
+    n = b.n
+    a_map = np.zeros((3 * n, 3 * n))
+    e_map = np.zeros((3 * n, n))
+    # q' = Keff⁻¹ [M (a0 q + a2 v + a3 a) + C (a1 q + v) − M ι]
+    qq = keff_inv @ np.hstack([a0 * m + a1 * c, a2 * m + c, a3 * m])
+    qe = -keff_inv @ m
+    a_map[:n] = qq
+    e_map[:n] = qe
+    # a' = a0 (q' − q) − a2 v − a3 a ; v' = v + dt/2 (a + a')
+    acc = a0 * qq - np.hstack([a0 * np.eye(n), a2 * np.eye(n), a3 * np.eye(n)])
+    a_map[2 * n:] = acc
+    e_map[2 * n:] = a0 * qe
+    a_map[n:2 * n] = np.hstack([np.zeros((n, n)), np.eye(n), 0.5 * dt * np.eye(n)]) \
+        + 0.5 * dt * acc
+    e_map[n:2 * n] = 0.5 * dt * a0 * qe
+    return a_map, e_map
+
+
+def spectral_radius(model: SystemModel, coupling: Coupling, dt: float,
+                    physical: str | None = None, exact_rocking: bool = False) -> float:
+    """Spectral radius of the linearised partitioned step (elastic buildings, ideal lab).
+
+    The loop state ``[x_soil, u_{k−1}, (ü_c, φ̈_c)_{k−1}, (q, q̇, q̈)_j]`` maps linearly onto
+    itself over one step with no ground motion; its largest eigenvalue modulus decides
+    stability (> 1: the test diverges).
+    """
+    ss = soil_state_space(model, coupling, dt)
+    phi, g0, g1, c_out, d_out = ss.discrete_matrices()
+    ns2, n_in, n_out = phi.shape[0], g0.shape[1], c_out.shape[0]
+    npl = len(model.platform_names)
+    kgrp = n_in - 2 * npl
+    maps = [_newmark_map(b, dt) for b in model.buildings]
+    sizes = [ns2, n_in, 2 * npl] + [3 * b.n for b in model.buildings]
+    offs = np.concatenate([[0], np.cumsum(sizes)])
+    dim = int(offs[-1])
+
+    def step(s: np.ndarray) -> np.ndarray:
+        x, u_prev, lag = s[:ns2], s[ns2:ns2 + n_in], s[offs[2]:offs[3]].reshape(npl, 2)
+        out = np.zeros(dim)
+        u = np.zeros(n_in)
+        for j, (b, (a_map, e_map)) in enumerate(zip(model.buildings, maps, strict=True)):
+            p = model.platform_names.index(b.platform)
+            rigid = lag[p, 0] + b.heights * lag[p, 1]
+            if b.name == physical and not exact_rocking:
+                base = np.full(b.n, lag[p, 0] + b.kappa * lag[p, 1])
+            else:
+                base = rigid
+            z = a_map @ s[offs[3 + j]:offs[4 + j]] + e_map @ base
+            out[offs[3 + j]:offs[4 + j]] = z
+            acc = base + z[2 * b.n:]
+            if b.name == physical and not exact_rocking:
+                acc = acc + (b.heights - b.kappa) * lag[p, 1]
+            if coupling == "stabilised":
+                acc = acc - rigid
+            u[kgrp + 2 * p] += b.masses @ acc
+            u[kgrp + 2 * p + 1] += (b.masses * b.heights) @ acc
+        x_new = phi @ x + g0 @ u_prev + g1 @ u
+        y = c_out @ x_new + d_out @ u
+        out[:ns2] = x_new
+        out[ns2:ns2 + n_in] = u
+        out[offs[2]:offs[3]] = y[n_out // 2:]
+        return out
+
+    g = np.column_stack([step(col) for col in np.eye(dim)])
+    return float(np.abs(np.linalg.eigvals(g)).max())
+
+
+# --------------------------------------------------------------------------- the kernel
+def _make_loop_step(soil_step, soil_output):
+    """The per-step kernel, specialised on the soil's compiled step and output kernels."""
+
+    @njit(nogil=True)
+    def loop_step(k, meas, par, ug, g, soil_arrays, state, u_prev, u_now, y, lag,
+                  pm, ph, pplat, bm, bk1, bfy, balpha, bstart, bplat, bh, bc, slin,
+                  ub, vb, ab, plastic, work, kmat, soil_rhs, zero_ug, cmd,
+                  fit, hist, est_par, est_state, cbuf, abuf, rec):
+        """Steps 2–5 of the loop at step ``k`` (module docstring); returns a status code."""
+        n_p = pm.size
+        npl = lag.shape[0]
+        kgrp = g.shape[1]
+        nb = bm.size
+        exact = par[_EXACT] != 0.0
+        stab = par[_STAB] != 0.0
+        kappa = par[_KAPPA]
+        phys = int(par[_PHYS])
+        row = rec[k]
+        # 2. the physical building: measured, corrected for the rocking equivalence
+        for j in range(u_now.size):
+            u_now[j] = 0.0
+        for j in range(kgrp):
+            u_now[j] = g[k, j]
+        col = _NFIXED + 4 * npl + 2 * npl
+        for i in range(n_p):
+            a = meas[i]
+            row[col + i] = a
+            if not exact:
+                a += (ph[i] - kappa) * lag[phys, 1]
+            row[col + n_p + i] = a
+            row[col + 2 * n_p + i] = meas[n_p + 3 + i]
+            if stab:
+                a -= lag[phys, 0] + ph[i] * lag[phys, 1]
+            u_now[kgrp + 2 * pplat] += pm[i] * a
+            u_now[kgrp + 2 * pplat + 1] += pm[i] * ph[i] * a
+        col += 3 * n_p
+        # 3. the numerical buildings: base ü_g + ü_c + h φ̈_c, Newmark–Newton (Eq. 9–10)
+        iters = 0
+        if nb > 0:
+            for i in range(nb):
+                p = bplat[i]
+                soil_rhs[i] = -bm[i] * (ug[k, p] + lag[p, 0] + bh[i] * lag[p, 1])
+            if k == 0:
+                for i in range(nb):
+                    ab[i] = soil_rhs[i] / bm[i]
+            else:
+                iters, status = newton_buildings(
+                    soil_rhs, zero_ug, par[_DT], par[_A0], par[_A1], par[_A2], par[_A3],
+                    par[_TOL], int(par[_MAXIT]), bm, bk1, bfy, balpha, bstart, bplat, bc,
+                    slin, ub, vb, ab, plastic, work, kmat)
+                if status != 0:
+                    return NEWTON_FAILED if status == 1 else NOT_FINITE
+            for i in range(nb):
+                p = bplat[i]
+                rigid = lag[p, 0] + bh[i] * lag[p, 1]
+                a = ug[k, p] + rigid + ab[i]
+                row[col + i] = ub[i]
+                row[col + nb + i] = a
+                row[col + 2 * nb + i] = work[2, i] if k > 0 else 0.0
+                row[col + 3 * nb + i] = work[3, i] if k > 0 else 0.0
+                if stab:
+                    a -= rigid
+                u_now[kgrp + 2 * p] += bm[i] * a
+                u_now[kgrp + 2 * p + 1] += bm[i] * bh[i] * a
+        # 4. the soil (Eq. 8): exact FOH step to t_k, outputs at t_k
+        if k == 0:
+            soil_output(*soil_arrays, state, u_now, y)
+        else:
+            soil_step(*soil_arrays, state, u_prev, u_now, y)
+        finite = True
+        for p in range(npl):
+            lag[p, 0] = y[2 * npl + 2 * p]
+            lag[p, 1] = y[2 * npl + 2 * p + 1]
+            row[_NFIXED + 2 * p] = y[2 * p]
+            row[_NFIXED + 2 * p + 1] = y[2 * p + 1]
+            row[_NFIXED + 2 * npl + 2 * p] = lag[p, 0]
+            row[_NFIXED + 2 * npl + 2 * p + 1] = lag[p, 1]
+            row[_NFIXED + 4 * npl + 2 * p] = u_now[kgrp + 2 * p]
+            row[_NFIXED + 4 * npl + 2 * p + 1] = u_now[kgrp + 2 * p + 1]
+            finite = finite and np.isfinite(lag[p, 0]) and np.isfinite(lag[p, 1])
+        for j in range(u_now.size):
+            u_prev[j] = u_now[j]
+        # delay estimate from what was sent at k and what the table achieved
+        achieved = meas[n_p]
+        tau = est_state[0]
+        if par[_ADAPT] != 0.0:
+            tau = adaptive_delay_update(est_par, est_state, cbuf, abuf, cmd[0], achieved)
+        row[_SENT] = cmd[0]
+        row[_ACHIEVED] = achieved
+        row[_DELAY] = tau
+        row[_ITERS] = iters
+        # 5. the next table command: ü_g1 + ü_c + κ φ̈_c, extrapolated by the delay
+        if k + 1 < ug.shape[0]:
+            desired = ug[k + 1, pplat] + lag[pplat, 0] + kappa * lag[pplat, 1]
+            cmd[1] = desired
+            if par[_ORDER] > 0.0:
+                cmd[0] = extrapolate_push(fit, hist, desired, tau / par[_DT])
+            else:
+                cmd[0] = desired
+            cmd[2] = lag[pplat, 1]
+            finite = finite and np.isfinite(cmd[0])
+        if k + 1 < rec.shape[0]:
+            rec[k + 1, _DESIRED] = cmd[1]
+        return OK if finite else NOT_FINITE
+
+    return loop_step
+
+
+@dataclass
+class Columns:
+    """Where each history lives in the record array ``rec`` (``n_steps × n_columns``)."""
+
+    platforms: int
+    physical: int
+    numerical: int
+
+    def block(self, name: str) -> slice:
+        """Columns of one history: per platform (``translation``, ``rocking``; interleaved
+        pairs ``platform_acc`` = (ü_c, φ̈_c), ``coupling`` = (V, Mot)) or per floor."""
+        npl = self.platforms
+        if name in ("translation", "rocking"):
+            first = _NFIXED + (name == "rocking")
+            return slice(first, _NFIXED + 2 * npl, 2)
+        sizes = [("platform_acc", 2 * npl), ("coupling", 2 * npl),
+                 ("phys_measured", self.physical), ("phys_corrected", self.physical),
+                 ("phys_displacement", self.physical), ("num_displacement", self.numerical),
+                 ("num_acceleration", self.numerical), ("num_drift", self.numerical),
+                 ("num_shear", self.numerical)]
+        base = _NFIXED + 2 * npl
+        for key, size in sizes:
+            if key == name:
+                return slice(base, base + size)
+            base += size
+        raise KeyError(name)
+
+    @property
+    def total(self) -> int:
+        return _NFIXED + 6 * self.platforms + 3 * self.physical + 4 * self.numerical
+
+
+class PartitionedTest:
+    """The loop of one test: model, excitation, lab and the compiled step, ready to run.
+
+    ``step(k)`` performs paper §3.4 steps 1–5 for step ``k`` (command the lab, measure, the
+    numerical substructures, the soil, the next command); :mod:`rtdst.realtime.executive`
+    calls it at the loop rate. Every history is written into :attr:`rec`.
+    """
+
+    def __init__(self, model: SystemModel, excitation: Excitation, lab: Lab, *,
+                 coupling: Coupling = "stabilised", compensation_order: int = 3,
+                 compensation_window: float = 0.02,
+                 delay_estimate: float = 0.0, adaptive_delay: bool = True,
+                 limits: TableLimits | None = None, force: bool = False) -> None:
+        if model.soil is None:
+            raise ValueError("a real-time test needs a soil substructure (soil.kind = 'fe')")
+        if model.soil.kind != "reduced":
+            raise ValueError("a real-time test runs on the reduced soil (branch modes)")
+        phys = [b for b in model.buildings if b.role == "physical"]
+        if len(phys) != 1:
+            raise ValueError("a real-time test needs exactly one building with role = "
+                             f"'physical' (found {len(phys)})")
+        self.model, self.excitation, self.lab, self.coupling = model, excitation, lab, coupling
+        self.physical = phys[0]
+        self.numerical = [b for b in model.buildings if b.role != "physical"]
+        dt = excitation.dt
+        if not np.isclose(dt, model.dt, rtol=1e-9):
+            raise ValueError(f"excitation step {dt:g} s differs from the model's {model.dt:g} s")
+        self.dt = dt
+        self.exact_rocking = bool(lab.applies_rocking)
+        self.radius = spectral_radius(model, coupling, dt, self.physical.name,
+                                      self.exact_rocking)
+        if self.radius > 1.0 + 1e-9 and not force:
+            raise LoopUnstable(
+                f"the coupled step is unstable with coupling {coupling!r}: spectral radius "
+                f"{self.radius:.4f} > 1 (the buildings' rigid-body added mass is too large "
+                "for the explicit exchange); use test.coupling = 'stabilised', or "
+                "test.force = true to run it anyway")
+        self.ss = soil_state_space(model, coupling, dt)
+        names = model.platform_names
+        a0, a1, a2, a3 = newmark_coefficients(dt)
+        an = model.config.analysis
+        par = np.zeros(_NPAR)
+        par[[_DT, _A0, _A1, _A2, _A3, _TOL, _MAXIT]] = (dt, a0, a1, a2, a3,
+                                                         an.newton_tolerance,
+                                                         an.max_newton_iterations)
+        par[_KAPPA] = self.physical.kappa
+        par[_EXACT] = float(self.exact_rocking)
+        par[_STAB] = float(coupling == "stabilised")
+        par[_ORDER] = compensation_order
+        par[_ADAPT] = float(adaptive_delay and compensation_order > 0)
+        par[_PHYS] = names.index(self.physical.platform)
+        self.par = par
+        nb_list = self.numerical
+        nb = sum(b.n for b in nb_list)
+        self.cols = Columns(len(names), self.physical.n, nb)
+        steps = excitation.time.size
+        self.n_steps = steps
+        self.rec = np.zeros((steps, self.cols.total))
+        bstart = np.concatenate([[0], np.cumsum([b.n for b in nb_list])]).astype(np.int64)
+        bm = np.concatenate([b.masses for b in nb_list]) if nb else np.zeros(0)
+        bc = np.zeros((nb, nb))
+        for j, b in enumerate(nb_list):
+            bc[bstart[j]:bstart[j + 1], bstart[j]:bstart[j + 1]] = b.damping_matrix
+        self._arrays = dict(
+            ug=np.ascontiguousarray(excitation.platform),
+            g=np.ascontiguousarray(excitation.soil),
+            soil_arrays=self.ss.arrays, state=self.ss.new_state(),
+            u_prev=np.zeros(self.ss.n_in), u_now=np.zeros(self.ss.n_in),
+            y=np.zeros(self.ss.n_out), lag=np.zeros((len(names), 2)),
+            pm=np.array(self.physical.masses, float), ph=np.array(self.physical.heights, float),
+            pplat=int(par[_PHYS]),
+            bm=bm,
+            bk1=np.concatenate([b.k1 for b in nb_list]) if nb else np.zeros(0),
+            bfy=np.concatenate([b.fy for b in nb_list]) if nb else np.zeros(0),
+            balpha=np.array([b.alpha for b in nb_list], float),
+            bstart=bstart,
+            bplat=np.concatenate([np.full(b.n, names.index(b.platform)) for b in nb_list]
+                                 ).astype(np.int64) if nb else np.zeros(0, np.int64),
+            bh=np.concatenate([b.heights for b in nb_list]) if nb else np.zeros(0),
+            bc=bc, slin=a0 * np.diag(bm) + a1 * bc,
+            ub=np.zeros(nb), vb=np.zeros(nb), ab=np.zeros(nb), plastic=np.zeros(nb),
+            work=np.zeros((9, nb)), kmat=np.zeros((nb, nb)), soil_rhs=np.zeros(nb),
+            zero_ug=np.zeros(len(names)), cmd=np.zeros(3),
+        )
+        order = max(1, compensation_order)
+        window = max(order + 1, round(compensation_window / dt))
+        self.extrapolator = PolynomialExtrapolator(order, dt, n_samples=window)
+        self.estimator = AdaptiveDelayEstimator(dt, initial_delay=delay_estimate,
+                                                max_delay=max(0.1, 2 * delay_estimate))
+        self._arrays.update(fit=self.extrapolator.fit, hist=self.extrapolator.hist,
+                            est_par=self.estimator.par, est_state=self.estimator.state,
+                            cbuf=self.estimator.cbuf, abuf=self.estimator.abuf,
+                            rec=self.rec)
+        self._kernel = _make_loop_step(self.ss.kernels.step, self.ss.kernels.output)
+        self._args: tuple = ()
+        self.setup = LabSetup(dt, self.physical.n, steps, limits or TableLimits(),
+                              self.physical.name)
+        #: storey shears the lab reports (an emulation knows its springs), else None
+        self.lab_shear: np.ndarray | None = None
+        self.status_text = ""
+
+    # ------------------------------------------------------------------ running
+    def open(self) -> None:
+        """Connect the lab, compile the kernel, prime the first command (before the clock)."""
+        a = self._arrays
+        self._args = (self.par, a["ug"], a["g"], a["soil_arrays"], a["state"], a["u_prev"],
+                      a["u_now"], a["y"], a["lag"], a["pm"], a["ph"], a["pplat"], a["bm"],
+                      a["bk1"], a["bfy"], a["balpha"], a["bstart"], a["bplat"], a["bh"],
+                      a["bc"], a["slin"], a["ub"], a["vb"], a["ab"], a["plastic"], a["work"],
+                      a["kmat"], a["soil_rhs"], a["zero_ug"], a["cmd"], a["fit"], a["hist"],
+                      a["est_par"], a["est_state"], a["cbuf"], a["abuf"], a["rec"])
+        self._warm_kernel()
+        self.lab.warmup()
+        self.lab.open(self.setup)
+        if hasattr(self.lab, "storey_shear"):
+            self.lab_shear = np.zeros((self.n_steps, self.physical.n))
+        first = float(a["ug"][0, int(self.par[_PHYS])])
+        a["cmd"][:] = (first, first, 0.0)
+        self.rec[0, _DESIRED] = first
+
+    def _warm_kernel(self) -> None:
+        """Compile the loop kernel on copies of every array (no effect on the test)."""
+        copies = tuple(x.copy() if isinstance(x, np.ndarray) else
+                       tuple(y.copy() for y in x) if isinstance(x, tuple) else x
+                       for x in self._args)
+        meas = np.zeros(2 * self.physical.n + 3)
+        self._kernel(0, meas, *copies)
+
+    def step(self, k: int) -> None:
+        """One loop step (paper §3.4); raises on a bad measurement or a failed step."""
+        lab = self.lab
+        cmd = self._arrays["cmd"]
+        if self.exact_rocking:
+            lab.set_rocking(cmd[2])
+        lab.command(k, cmd[0])
+        m = lab.measure()
+        validate_measurement(m, k)
+        code = self._kernel(k, m.buffer, *self._args)
+        if self.lab_shear is not None:
+            self.lab_shear[k] = lab.storey_shear
+        if code != OK:
+            what = ("a numerical building's Newton iteration did not converge"
+                    if code == NEWTON_FAILED else "the numerical response became non-finite")
+            raise FloatingPointError(f"step {k} (t = {k * self.dt:.4f} s): {what}")
+
+    @property
+    def last_command(self) -> float:
+        return float(self._arrays["cmd"][0])
+
+    def close(self) -> None:
+        self.lab.close()

@@ -1,0 +1,174 @@
+"""The partitioned real-time test loop (issue 3; paper §3.4, DESIGN §2.5, §2.7).
+
+References: the monolithic numerical simulation of the same system (DESIGN §2.4, itself
+checked against OpenSees in test_opensees_reference.py), closed-form κ, and the spectral
+radius of the linearised loop.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rtdst.config import paper_config, with_overrides
+from rtdst.lab import LabError, LabTimeout, VirtualLab
+from rtdst.lab.factory import specimen_for
+from rtdst.realtime.partitioned import LoopUnstable, PartitionedTest, spectral_radius
+from rtdst.results import compare, open_result, save
+from rtdst.workflow import build, excitation_for, run_test, simulate
+
+SMALL = {"soil.dimension": 2, "soil.element_size": 2.0, "ground_motion.duration": 8.0}
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch):
+    monkeypatch.setenv("RTDST_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "cache"))
+
+
+def _case(**overrides):
+    cfg = with_overrides(paper_config(), {**SMALL, **overrides})
+    model = build(cfg)
+    exc = excitation_for(model)
+    return model, exc, simulate(model, exc)
+
+
+@pytest.mark.parametrize("pga", [0.07, 0.3])
+@pytest.mark.parametrize("coupling", ["paper", "stabilised"])
+def test_ideal_lab_reproduces_the_monolithic_simulation(pga: float, coupling: str):
+    """No delay, no dynamics, no noise, exact rocking: S1's three peaks within 1 % of the
+    monolithic solution, elastic (0.07 g) and yielding (0.3 g: S1's ground storey passes
+    F_y = 35.9 kN). The remaining difference is the one-step lag of the exchange."""
+    model, exc, sim = _case(**{"ground_motion.pga_g": pga, "test.lab": "ideal",
+                               "test.coupling": coupling})
+    ts = run_test(model, exc)
+    assert ts.attrs["stopped_because"] == "completed"
+    result = compare(ts, sim)
+    for name in ("S1", "S2"):
+        for response, metrics in result[name].items():
+            assert abs(metrics["error_pct"]) < 1.0, (name, response, metrics)
+            assert metrics["nrms_pct"] < 5.0, (name, response, metrics)
+    if pga == 0.3:
+        assert np.abs(sim["S1_shear"].values[:, 0]).max() > 35.9e3
+
+
+def _heavy_stiff_buildings():
+    """Buildings 20× heavier and 1e8× stiffer (T1 ≈ 0.16 ms: rigid at the loop rate) — the
+    explicit added mass of the paper coupling then grows one step to the next by
+    λ_max(Σ BᵀMB) ≈ 0.40… plus the soil's own feedback: measured radius 1.0033 (paper),
+    0.9994 (stabilised). With rigid buildings the paper coupling's radius tends to
+    λ_max(Σ BᵀMB) itself (checked here: 3.7 at 200× mass)."""
+    heavy = [1700.0 * 20] * 3 + [1540.0 * 20]
+    stiff = [k * 1e8 for k in (3.87e6, 4.86e6, 4.86e6, 4.86e6)]
+    return with_overrides(paper_config(), {
+        **SMALL, "buildings[0].floor_masses": heavy, "buildings[1].floor_masses": heavy,
+        "buildings[0].storey_stiffness": stiff, "buildings[1].storey_stiffness": stiff,
+        "buildings[0].fixed_base_period": None, "ground_motion.duration": 2.0,
+        "buildings[0].yield_force": [1e15] * 4, "buildings[1].yield_force": [1e15] * 4,
+        "test.lab": "ideal"})
+
+
+def test_paper_coupling_is_refused_where_unstable_and_stabilised_runs():
+    model = build(_heavy_stiff_buildings())
+    rho_paper = spectral_radius(model, "paper", model.dt, "S1", exact_rocking=True)
+    rho_stab = spectral_radius(model, "stabilised", model.dt, "S1", exact_rocking=True)
+    assert rho_paper > 1.0
+    assert rho_stab <= 1.0 + 1e-9
+    exc = excitation_for(model)
+    lab = VirtualLab.ideal(specimen_for(model.config, model.building("S1")), exact_rocking=True)
+    with pytest.raises(LoopUnstable, match=r"spectral radius \d\.\d+ > 1.*'stabilised'"):
+        PartitionedTest(model, exc, lab, coupling="paper", compensation_order=0)
+    stable = with_overrides(model.config, {"test.coupling": "stabilised"})
+    rigid_lab = VirtualLab.ideal(specimen_for(model.config, model.building("S1")),
+                                 exact_rocking=True, tolerance=1e-7)  # round-off at 1e14 N/m
+    ts = run_test(build(stable), exc, lab=rigid_lab)
+    assert ts.attrs["stopped_because"] == "completed"
+    assert np.all(np.isfinite(ts["S1_displacement"].values))
+
+
+def test_paper_system_loop_is_stable_with_both_couplings():
+    model, _, _ = _case()
+    for coupling in ("paper", "stabilised"):
+        assert spectral_radius(model, coupling, model.dt, "S1") < 1.0
+
+
+def test_delay_compensation_reduces_the_error():
+    """A 10 ms pure delay (no servo, no CSI, no noise): 2nd-order extrapolation over a 20 ms
+    window cuts S1's top-floor peak error by more than half and its NRMS error by more than
+    20× (measured: peak 0.41 % → 0.18 %, NRMS 15 % → 0.2 %, El Centro 0.07 g, 12 s)."""
+    delay_only = {"test.virtual_lab.servo": False, "test.virtual_lab.csi": False,
+                  "test.virtual_lab.noise_rms": 0.0, "test.virtual_lab.lsb": 0.0,
+                  "test.virtual_lab.band": [], "test.delay_estimate": 0.010,
+                  "ground_motion.duration": 12.0}
+    model, exc, sim = _case(**delay_only)
+    raw = compare(run_test(build(with_overrides(model.config, {"test.compensation_order": 0})),
+                           exc), sim)["S1"]["top_displacement"]
+    ts = run_test(model, exc)
+    comp = compare(ts, sim)["S1"]["top_displacement"]
+    assert abs(comp["error_pct"]) < 0.5 * abs(raw["error_pct"])
+    assert comp["nrms_pct"] < raw["nrms_pct"] / 20
+    assert ts.attrs["delay_xcorr_ms"] == pytest.approx(10.0, abs=0.3)
+
+
+class _FailingLab(VirtualLab):
+    """A virtual lab that goes wrong at a given step: a NaN reading, or its measurements stop
+    arriving (the table still takes the ramp-down through ``safe_command``)."""
+
+    def __init__(self, spec, fail_at: int, how: str):
+        super().__init__(spec, exact_rocking=False)
+        self.fail_at, self.how, self.sent = fail_at, how, []
+
+    def command(self, step: int, table_acceleration: float) -> None:
+        if step >= self.fail_at and self.how == "silent":
+            raise LabTimeout("measurement", 0.01, step)
+        super().command(step, table_acceleration)
+
+    def _command(self, step: int, table_acceleration: float) -> None:
+        self.sent.append(table_acceleration)
+        super()._command(step, table_acceleration)
+        if step >= self.fail_at and self.how == "nan":
+            self._meas.buffer[1] = np.nan
+
+
+@pytest.mark.parametrize(("how", "cause"), [
+    ("nan", "non-finite measurement at step 300: floor_acceleration[1] = nan"),
+    ("silent", "LabTimeout"),
+])
+def test_a_failing_lab_stops_safely_and_keeps_the_data(tmp_path: Path, how: str, cause: str):
+    model, exc, _ = _case(**{"ground_motion.duration": 2.0})
+    lab = _FailingLab(specimen_for(model.config, model.building("S1")), 300, how)
+    ts = run_test(model, exc, lab=lab)
+    assert cause in ts.attrs["stopped_because"]
+    assert "ramped to zero" in ts.attrs["stopped_because"]
+    assert ts.sizes["time"] == 300
+    ramp = np.array(lab.sent[301:] if how == "nan" else lab.sent[300:])
+    assert ramp.size == 512 and ramp[-1] == 0.0
+    assert np.all(np.abs(ramp[1:]) <= np.abs(ramp[:-1]) + 1e-15)
+    path = save(ts, tmp_path / "stopped.nc")
+    back = open_result(path)
+    assert back.sizes["time"] == 300
+    np.testing.assert_array_equal(back["S1_displacement"].values, ts["S1_displacement"].values)
+
+
+def test_a_command_beyond_its_limit_stops_safely():
+    model, exc, _ = _case(**{"ground_motion.pga_g": 0.3, "test.limits.acceleration": 1.0})
+    ts = run_test(model, exc)
+    stop = ts.attrs["stopped_because"]
+    assert "LimitExceeded" in stop and "acceleration limit" in stop and "ramped to zero" in stop
+    assert 0 < ts.sizes["time"] < exc.time.size
+    assert np.abs(ts["table_command"].values).max() <= 1.0
+
+
+def test_replay_lab_reproduces_a_recorded_test(tmp_path: Path):
+    """Driving the loop with a test's own measurements gives the same histories."""
+    model, exc, _ = _case(**{"ground_motion.duration": 2.0})
+    first = run_test(model, exc)
+    path = save(first, tmp_path / "first.nc")
+    replay = with_overrides(model.config, {"test.lab": "replay",
+                                           "test.replay_file": str(path)})
+    again = run_test(build(replay), exc)
+    np.testing.assert_allclose(again["S2_displacement"].values,
+                               first["S2_displacement"].values, rtol=0, atol=1e-12)
+    with pytest.raises(LabError, match="needs 4097 steps but only 2049"):
+        run_test(build(with_overrides(replay, {"ground_motion.duration": 4.0})))
