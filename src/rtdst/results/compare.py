@@ -32,6 +32,7 @@ def tracking_delay(reference: np.ndarray, signal: np.ndarray, dt: float,
     size = 1 << int(np.ceil(np.log2(2 * n)))
     corr = np.fft.irfft(np.conj(np.fft.rfft(a, size)) * np.fft.rfft(b, size), size)
     window = np.concatenate([corr[-lags:], corr[:lags + 1]]) if lags else corr[:1]
+    window = window / (n - np.abs(np.arange(-lags, lags + 1)))  # unbiased: overlap shrinks
     k = int(np.argmax(window))
     shift = 0.0
     if 0 < k < window.size - 1:

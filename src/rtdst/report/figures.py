@@ -1,0 +1,326 @@
+"""The report's figures, in the style of the paper's Figs. 9–17 (PNG, matplotlib Agg).
+
+One function per figure, each ``(…, path) -> Path``. Figures are drawn on a
+``matplotlib.figure.Figure`` with an Agg canvas, so pyplot's global state and the user's
+backend are never touched. Units as in the paper: displacement mm, acceleration g, force kN.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import PolyCollection
+from matplotlib.figure import Figure
+
+from rtdst.config import SystemConfig
+from rtdst.motion.records import G, Record
+from rtdst.report.paper_values import PAPER_UNITS, RESPONSE_LABELS, PaperCase
+from rtdst.report.summary import timing
+from rtdst.results import RESPONSES, response
+
+NUMERICAL = {"color": "tab:blue", "linestyle": "-", "linewidth": 1.0}
+TEST = {"color": "tab:red", "linestyle": "--", "linewidth": 1.0}
+DPI = 120
+
+
+def _figure(width: float, height: float) -> Figure:
+    fig = Figure(figsize=(width, height), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def fourier_amplitude(acceleration: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Fourier amplitude spectrum ``dt·|FFT(a)|`` (m/s for a in m/s²) and its frequencies (Hz)."""
+    acc = np.asarray(acceleration, dtype=float)
+    return np.fft.rfftfreq(acc.size, dt), dt * np.abs(np.fft.rfft(acc))
+
+
+def _record_title(rec: Record) -> str:
+    synthetic = " — synthetic substitute" if "SYNTHETIC" in rec.source.upper() else ""
+    return f"{rec.name}{synthetic} (PGA {rec.pga / G:.3g} g, {rec.duration:.1f} s)"
+
+
+def plot_record_histories(records: Sequence[Record], path: Path) -> Path:
+    """Acceleration time histories of the records used, one panel each (paper Fig. 9)."""
+    if not records:
+        raise ValueError("plot_record_histories: no records")
+    fig = _figure(9.0, 2.2 * len(records) + 0.6)
+    axes = fig.subplots(len(records), 1, squeeze=False)[:, 0]
+    for ax, rec in zip(axes, records, strict=True):
+        ax.plot(rec.time, rec.acceleration / G, color="k", linewidth=0.7)
+        ax.set_title(_record_title(rec), fontsize=10)
+        ax.set_ylabel("acceleration (g)")
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle("Time histories of the earthquake waves (cf. paper Fig. 9)")
+    return _save(fig, path)
+
+
+def plot_record_spectra(records: Sequence[Record], path: Path, f_max: float = 25.0) -> Path:
+    """Fourier amplitude spectra of the records used, one panel each (paper Fig. 10)."""
+    if not records:
+        raise ValueError("plot_record_spectra: no records")
+    fig = _figure(9.0, 2.2 * len(records) + 0.6)
+    axes = fig.subplots(len(records), 1, squeeze=False)[:, 0]
+    for ax, rec in zip(axes, records, strict=True):
+        freq, amp = fourier_amplitude(rec.acceleration, rec.dt)
+        keep = freq <= f_max
+        ax.plot(freq[keep], amp[keep], color="k", linewidth=0.7)
+        peak = int(np.argmax(amp[keep]))
+        ax.plot(freq[keep][peak], amp[keep][peak], "v", color="tab:red",
+                label=f"largest at {freq[keep][peak]:.2f} Hz")
+        ax.set_title(_record_title(rec), fontsize=10)
+        ax.set_ylabel("Fourier amplitude (m/s)")
+        ax.set_xlim(0.0, f_max)
+        ax.legend(loc="upper right", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("frequency (Hz)")
+    fig.suptitle("Fourier spectra of the earthquake waves (cf. paper Fig. 10)")
+    return _save(fig, path)
+
+
+def _peak_line(ax: Axes, time: np.ndarray, values: np.ndarray, style: dict[str, Any],
+               label: str, unit: str) -> None:
+    """Plot a history and mark its absolute peak (NaN samples, e.g. after a stop, ignored)."""
+    finite = np.isfinite(values)
+    if not finite.any():
+        ax.plot(time, values, label=f"{label}: no finite values", **style)
+        return
+    k = int(np.nanargmax(np.where(finite, np.abs(values), np.nan)))
+    ax.plot(time, values, label=f"{label}: peak {abs(values[k]):.3g} {unit}", **style)
+    ax.plot(time[k], values[k], "o", color=style["color"], markersize=5)
+
+
+def plot_case_response(sim: xr.Dataset, building: str, path: Path, test: xr.Dataset | None = None,
+                       paper: PaperCase | None = None, title: str | None = None) -> Path:
+    """Top-floor displacement, top-floor acceleration and ground-storey shear, test over
+    numerical, peaks marked (paper Figs. 11–17); the paper's peaks in a box when given."""
+    fig = _figure(9.0, 8.0)
+    axes = fig.subplots(3, 1, sharex=True)
+    for ax, key in zip(axes, RESPONSES, strict=True):
+        unit, scale = PAPER_UNITS[key]
+        _peak_line(ax, sim["time"].values, scale * response(sim, building, key), NUMERICAL,
+                   "numerical simulation", unit)
+        if test is not None:
+            _peak_line(ax, test["time"].values, scale * response(test, building, key), TEST,
+                       "test (RTDST)", unit)
+        if paper is not None:
+            ax.set_title(f"paper: numerical {paper.numerical[key]:.4g} {unit}, RTDST "
+                         f"{paper.rtdst[key]:.4g} {unit} ({paper.error_pct[key]:.1f} %)",
+                         loc="left", fontsize=8, color="0.3")
+        ax.set_ylabel(f"{RESPONSE_LABELS[key]} ({unit})")
+        ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), ncols=2, fontsize=8,
+                  frameon=False, borderaxespad=0.1)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle(title or f"Seismic response of {building}")
+    return _save(fig, path)
+
+
+def plot_hysteresis(sim: xr.Dataset, building: str, path: Path, test: xr.Dataset | None = None,
+                    yield_force: Sequence[float] | None = None) -> Path:
+    """Storey shear against storey drift of every storey of ``building`` (bilinear storeys,
+    paper Fig. 7), numerical and (when given) test; ``yield_force`` (N) drawn as ± lines."""
+    drift_unit, drift_scale = PAPER_UNITS["top_displacement"]
+    force_unit, force_scale = PAPER_UNITS["base_shear"]
+    n = sim[f"{building}_drift"].shape[1]
+    ncols = 1 if n == 1 else 2
+    nrows = -(-n // ncols)
+    fig = _figure(4.5 * ncols, 3.4 * nrows + 0.5)
+    axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
+    runs = [(sim, NUMERICAL, "numerical simulation")]
+    if test is not None:
+        runs.append((test, TEST, "test (RTDST)"))
+    for i in range(n):
+        ax = axes[i]
+        for ds, style, label in runs:
+            ax.plot(drift_scale * ds[f"{building}_drift"].values[:, i],
+                    force_scale * ds[f"{building}_shear"].values[:, i], label=label,
+                    **(style | {"linewidth": 0.8}))
+        if yield_force is not None:
+            fy = force_scale * float(yield_force[i])
+            for sign in (1.0, -1.0):
+                ax.axhline(sign * fy, color="0.4", linestyle=":", linewidth=0.8,
+                           label=f"yield ±{fy:.3g} {force_unit}" if sign > 0 else None)
+        ax.set_title(f"storey {i + 1}", fontsize=10)
+        ax.set_xlabel(f"storey drift ({drift_unit})")
+        ax.set_ylabel(f"storey shear ({force_unit})")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper left", fontsize=8)
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    fig.suptitle(f"Storey hysteresis loops of {building}")
+    return _save(fig, path)
+
+
+def _section_quads(node_grid: np.ndarray, nodes: np.ndarray) -> np.ndarray:
+    """Quads ``(k, 4)`` of node indices of a structured (x, z) section given by ``nodes``."""
+    ix, iz = node_grid[nodes, 0], node_grid[nodes, -1]
+    index = np.full((ix.max() + 1, iz.max() + 1), -1)
+    index[ix, iz] = nodes
+    quads = np.stack([index[:-1, :-1], index[1:, :-1], index[1:, 1:], index[:-1, 1:]],
+                     axis=-1).reshape(-1, 4)
+    return quads[(quads >= 0).all(axis=1)]
+
+
+def plot_soil_modes(cfg: SystemConfig, path: Path, n_modes: int = 4) -> Path:
+    """Deformed soil mesh of the ``n_modes`` retained modes of largest x-mass participation
+    (paper Eq. 1–3, Table 3): the 2-D model, or the section nearest ``y = W/2`` of a 3-D one."""
+    from rtdst.branch.cache import cached_reduction
+    from rtdst.substructures.soil import build_soil
+
+    if cfg.soil.kind != "fe":
+        raise ValueError("plot_soil_modes: the system has a rigid base, no soil modes")
+    reduced = cached_reduction(cfg)
+    soil = build_soil(cfg)
+    if reduced.n_dofs != soil.n_dofs:
+        raise ValueError(f"plot_soil_modes: the reduction has {reduced.n_dofs} DOFs, the soil "
+                         f"mesh {soil.n_dofs}")
+    ranked = [i for i in reduced.ranking if not reduced.is_static[i]][:n_modes]
+    if soil.dimension == 3:
+        j = int(np.argmin(np.abs(soil.grid[1] - soil.width / 2)))
+        nodes = np.flatnonzero(soil.node_grid[:, 1] == j)
+        where = f"3-D model, section y = {soil.grid[1][j]:.2f} m"
+    else:
+        nodes = np.arange(soil.n_nodes)
+        where = f"2-D plane strain, thickness {soil.width:g} m"
+    quads = _section_quads(soil.node_grid, nodes)
+    xz = soil.node_coords[:, [0, -1]]
+    top = nodes[np.isclose(xz[nodes, 1], soil.depth)]
+    ncols = 2 if len(ranked) > 1 else 1
+    nrows = -(-len(ranked) // ncols)
+    fig = _figure(6.0 * ncols, 3.3 * nrows + 0.8)
+    axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
+    collection = None
+    for ax, i in zip(axes, ranked, strict=False):
+        u = soil.expand(reduced.shapes[:, i])[:, [0, -1]]
+        if u[top, 0].sum() < 0:
+            u = -u
+        magnitude = np.linalg.norm(u, axis=1)
+        scale = 0.08 * max(soil.length, soil.depth) / max(float(magnitude[nodes].max()), 1e-300)
+        deformed = xz + scale * u
+        collection = PolyCollection(deformed[quads], array=magnitude[quads].mean(axis=1)
+                                    / magnitude[nodes].max(), cmap="viridis", clim=(0.0, 1.0),
+                                    edgecolors="k", linewidths=0.15)
+        ax.add_collection(collection)
+        ax.plot([0, soil.length, soil.length, 0, 0], [0, 0, soil.depth, soil.depth, 0],
+                color="0.5", linestyle=":", linewidth=0.8)
+        for p in cfg.platforms:
+            ax.plot(p.x, soil.depth, "v", color="tab:red", markersize=7)
+        ax.set_xlim(-0.1 * soil.length, 1.1 * soil.length)
+        ax.set_ylim(-0.1 * soil.depth, 1.25 * soil.depth)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("z (m)")
+        ax.set_title(f"mode {i + 1}: f = {reduced.frequencies_hz[i]:.2f} Hz, "
+                     f"participation {100 * reduced.participation[i]:.1f} %", fontsize=10)
+    for ax in axes[len(ranked):]:
+        ax.set_visible(False)
+    if collection is not None:
+        fig.colorbar(collection, ax=axes[:len(ranked)].tolist(),
+                     label="|u| / max |u| (mode shape)", shrink=0.8)
+    fig.suptitle(f"Soil modes of largest x-mass participation ({where}; ▼ platforms); "
+                 f"{reduced.n_modes} modes kept, {100 * reduced.cumulative[-1]:.1f} %",
+                 fontsize=10)
+    return _save(fig, path)
+
+
+def plot_ssi_effect(soil_run: xr.Dataset, rigid_run: xr.Dataset, building: str,
+                    path: Path) -> Path:
+    """The same case on the soil and on a rigid base: top-floor displacement histories and
+    the peak floor displacement and storey shear of every storey."""
+    d_unit, d_scale = PAPER_UNITS["top_displacement"]
+    f_unit, f_scale = PAPER_UNITS["base_shear"]
+    runs = [(soil_run, NUMERICAL, "on soil (SSI)"),
+            (rigid_run, {"color": "k", "linestyle": "-.", "linewidth": 1.0}, "rigid base")]
+    fig = _figure(9.0, 7.5)
+    grid = fig.add_gridspec(2, 2, height_ratios=[1.0, 1.1])
+    ax_t = fig.add_subplot(grid[0, :])
+    ax_d, ax_v = fig.add_subplot(grid[1, 0]), fig.add_subplot(grid[1, 1])
+    for ds, style, label in runs:
+        _peak_line(ax_t, ds["time"].values, d_scale * response(ds, building, "top_displacement"),
+                   style, label, d_unit)
+        disp = d_scale * np.abs(ds[f"{building}_displacement"].values).max(axis=0)
+        shear = f_scale * np.abs(ds[f"{building}_shear"].values).max(axis=0)
+        floors = np.arange(1, disp.size + 1)
+        ax_d.plot(disp, floors, marker="o", label=label, **style)
+        ax_v.plot(shear, floors, marker="s", label=label, **style)
+    ax_t.set_xlabel("time (s)")
+    ax_t.set_ylabel(f"top-floor displacement ({d_unit})")
+    ax_d.set_xlabel(f"peak floor displacement ({d_unit})")
+    ax_v.set_xlabel(f"peak storey shear ({f_unit})")
+    for ax in (ax_d, ax_v):
+        ax.set_ylabel("storey")
+        ax.set_yticks(floors)
+    for ax in (ax_t, ax_d, ax_v):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    fig.suptitle(f"SSI effect on {building}: the same case on the soil and on a rigid base")
+    return _save(fig, path)
+
+
+def plot_table_tracking(test: xr.Dataset, path: Path) -> Path:
+    """The shaking table's command and achieved acceleration, and their difference (§3.4)."""
+    if "table_command" not in test or "table_achieved" not in test:
+        raise ValueError("plot_table_tracking: the test has no table_command/table_achieved")
+    t = test["time"].values
+    command = test["table_command"].values / G
+    achieved = test["table_achieved"].values / G
+    fig = _figure(9.0, 6.0)
+    ax_a, ax_e = fig.subplots(2, 1, sharex=True, height_ratios=[2.0, 1.0])
+    ax_a.plot(t, command, label="command", **NUMERICAL)
+    ax_a.plot(t, achieved, label="achieved", **TEST)
+    ax_a.set_ylabel("table acceleration (g)")
+    error = achieved - command
+    finite = np.isfinite(error)
+    rms = float(np.sqrt(np.mean(error[finite] ** 2))) if finite.any() else float("nan")
+    ax_e.plot(t, error, color="k", linewidth=0.7, label=f"achieved − command (RMS {rms:.3g} g)")
+    ax_e.set_ylabel("difference (g)")
+    ax_e.set_xlabel("time (s)")
+    for ax in (ax_a, ax_e):
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    delay = test.attrs.get("delay_estimate_ms")
+    extra = "" if delay is None else f" (estimated table delay {float(delay):.2f} ms)"
+    fig.suptitle(f"Shaking table: command and achieved acceleration{extra}")
+    return _save(fig, path)
+
+
+def plot_step_timing(test: xr.Dataset, path: Path) -> Path:
+    """Histogram of the loop's per-step compute time (and lateness) against the period."""
+    stats = timing(test)
+    if stats is None:
+        raise ValueError("plot_step_timing: the test recorded no step_compute_us")
+    compute = np.asarray(test["step_compute_us"].values, dtype=float)
+    panels = [("compute time per step (µs)", compute[np.isfinite(compute)])]
+    if "step_lateness_us" in test:
+        late = np.asarray(test["step_lateness_us"].values, dtype=float)
+        panels.append(("lateness of the step start (µs)", late[np.isfinite(late)]))
+    fig = _figure(9.0, 3.2 * len(panels) + 0.6)
+    axes = fig.subplots(len(panels), 1, squeeze=False)[:, 0]
+    for ax, (label, values) in zip(axes, panels, strict=True):
+        ax.hist(values, bins=80, color="tab:blue", alpha=0.8, label=f"{values.size} steps")
+        ax.axvline(stats["period_us"], color="tab:red", linestyle="--",
+                   label=f"period {stats['period_us']:.0f} µs")
+        ax.set_yscale("log")
+        ax.set_xlabel(label)
+        ax.set_ylabel("steps")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    fig.suptitle(f"Loop timing: compute median {stats['compute_median_us']:.1f} µs, "
+                 f"p99 {stats['compute_p99_us']:.1f} µs, max {stats['compute_max_us']:.1f} µs; "
+                 f"{stats['overruns']} overruns", fontsize=10)
+    return _save(fig, path)
