@@ -32,7 +32,15 @@ def tracking_delay(reference: np.ndarray, signal: np.ndarray, dt: float,
     size = 1 << int(np.ceil(np.log2(2 * n)))
     corr = np.fft.irfft(np.conj(np.fft.rfft(a, size)) * np.fft.rfft(b, size), size)
     window = np.concatenate([corr[-lags:], corr[:lags + 1]]) if lags else corr[:1]
-    window = window / (n - np.abs(np.arange(-lags, lags + 1)))  # unbiased: overlap shrinks
+    # normalise each lag by the energies of the overlapping parts (correlation coefficient),
+    # so that neither a shrinking overlap nor a decaying record biases the peak
+    ea, eb = np.concatenate([[0.0], np.cumsum(a**2)]), np.concatenate([[0.0], np.cumsum(b**2)])
+    lag = np.arange(-lags, lags + 1)
+    pos = np.maximum(lag, 0)
+    neg = np.maximum(-lag, 0)
+    energy_a = ea[n - pos] - ea[neg]
+    energy_b = eb[n - neg] - eb[pos]
+    window = window / np.sqrt(np.maximum(energy_a * energy_b, 1e-300))
     k = int(np.argmax(window))
     shift = 0.0
     if 0 < k < window.size - 1:
