@@ -199,3 +199,115 @@ def simulate(
     if summary is not None:
         write_summary(result, summary)
         console.print(f"wrote {summary}")
+
+
+def _comparison_table(comparison: dict[str, dict[str, dict[str, float]]], title: str) -> Table:
+    table = Table("building", "response", "test", "numerical", "peak error", "NRMS error",
+                  "delay (ms)", title=title)
+    scale = {"top_displacement": (1e3, "mm"), "top_acceleration": (1 / G, "g"),
+             "base_shear": (1e-3, "kN")}
+    for name, rows in comparison.items():
+        for key, m in rows.items():
+            f, unit = scale[key]
+            table.add_row(name, key.replace("_", " "), f"{f * m['test']:.4g} {unit}",
+                          f"{f * m['numerical']:.4g} {unit}", f"{m['error_pct']:+.2f} %",
+                          f"{m['nrms_pct']:.2f} %", f"{m['delay_ms']:.2f}")
+    return table
+
+
+def _timing_table(timing: dict[str, Any]) -> Table:
+    table = Table("per step (µs)", "median", "p99", "p99.9", "max",
+                  title=f"loop timing — {timing['steps']} steps at {timing['rate_hz']:g} Hz, "
+                        f"{'real time' if timing['realtime'] else 'real time off'}, "
+                        f"{timing['overruns']} overrun(s)")
+    for key in ("compute_us", "lateness_us"):
+        t = timing[key]
+        table.add_row(key.replace("_us", ""), *(f"{t[q]:.1f}" for q in
+                                               ("median", "p99", "p999", "max")))
+    return table
+
+
+@app.command("test")
+def run_test_command(
+    config: ConfigArg = None,
+    record: Annotated[str | None, typer.Option(help="Record name or file.")] = None,
+    pga: Annotated[float | None, typer.Option(help="Target PGA in g.")] = None,
+    lab: Annotated[str | None, typer.Option(help="virtual | ideal | replay")] = None,
+    rate: Annotated[float | None, typer.Option(help="Loop rate, Hz.")] = None,
+    coupling: Annotated[str | None, typer.Option(help="paper | stabilised")] = None,
+    realtime: Annotated[bool, typer.Option(help="Pace the loop at the rate (off: rehearsal, "
+                                                "as fast as it goes).")] = True,
+    out: Annotated[Path | None, typer.Option(help="NetCDF file of every history.")] = None,
+    summary: Annotated[Path | None, typer.Option(help="JSON summary.")] = None,
+    duration: Annotated[float | None, typer.Option(help="Seconds of record to use.")] = None,
+    rt_priority: Annotated[int | None, typer.Option(help="SCHED_FIFO priority (Linux, "
+                                                         "root) for the loop.")] = None,
+) -> None:
+    """The real-time test (paper §3.4) against the lab, compared with the simulation."""
+    from rtdst.realtime.partitioned import LoopUnstable
+    from rtdst.results import compare, peaks, save, write_summary
+    from rtdst.workflow import build, excitation_for, run_test
+    from rtdst.workflow import simulate as run_simulation
+
+    overrides: dict[str, Any] = {}
+    for key, value in [("ground_motion.record", record), ("ground_motion.pga_g", pga),
+                       ("ground_motion.duration", duration), ("analysis.rate_hz", rate),
+                       ("test.lab", lab), ("test.coupling", coupling)]:
+        if value is not None:
+            overrides[key] = value
+    cfg = _load(config, overrides)
+    base_dir = None if config is None else config.parent
+    try:
+        with _progress() as progress:
+            model = build(cfg, "reduced", progress)
+            exc = excitation_for(model, base_dir=base_dir)
+            sim = run_simulation(model, exc, progress)
+        if realtime:
+            console.print(f"running the test in real time at {cfg.analysis.rate_hz:g} Hz …")
+            ts = run_test(model, exc, realtime=True, base_dir=base_dir,
+                          rt_priority=rt_priority)
+        else:
+            with _progress() as progress:
+                ts = run_test(model, exc, realtime=False, progress=progress, base_dir=base_dir)
+    except (LoopUnstable, ValueError, OSError, RuntimeError) as error:
+        _fail(str(error), 1)
+    if out is not None:
+        save(ts, out)
+        console.print(f"wrote {out}")
+    result = {"S": peaks(ts)}
+    comparison = compare(ts, sim) if ts.sizes["time"] > 1 else {}
+    timing = json.loads(ts.attrs["timing"])
+    console.print(_peaks_table(result["S"], f"test peaks — {ts.attrs['record']}, "
+                                            f"{ts.attrs['pga_g']:.3g} g, lab {cfg.test.lab}, "
+                                            f"coupling {cfg.test.coupling} "
+                                            f"(spectral radius {ts.attrs['spectral_radius']:.5f})"))
+    if comparison:
+        console.print(_comparison_table(comparison, "test vs monolithic numerical simulation"))
+    console.print(_timing_table(timing))
+    console.print(f"delay by cross-correlation of command and table: "
+                  f"{ts.attrs['delay_xcorr_ms']:.2f} ms; stopped: {ts.attrs['stopped_because']}")
+    if summary is not None:
+        write_summary({**result["S"], "comparison": comparison, "timing": timing,
+                       "numerical": peaks(sim)}, summary)
+        console.print(f"wrote {summary}")
+    if not ts.attrs["completed"]:
+        raise typer.Exit(3)
+
+
+@app.command("compare")
+def compare_command(
+    test_file: Annotated[Path, typer.Argument(help="The test's NetCDF file.")],
+    simulation_file: Annotated[Path, typer.Argument(help="The simulation's NetCDF file.")],
+    summary: Annotated[Path | None, typer.Option(help="JSON of the comparison.")] = None,
+) -> None:
+    """Peak error, normalised RMS error and tracking delay of a test against a simulation."""
+    from rtdst.results import compare, open_result, write_summary
+
+    try:
+        comparison = compare(open_result(test_file), open_result(simulation_file))
+    except (ValueError, OSError) as error:
+        _fail(str(error))
+    console.print(_comparison_table(comparison, f"{test_file} vs {simulation_file}"))
+    if summary is not None:
+        write_summary(comparison, summary)
+        console.print(f"wrote {summary}")
