@@ -311,3 +311,112 @@ def compare_command(
     if summary is not None:
         write_summary(comparison, summary)
         console.print(f"wrote {summary}")
+
+
+def _parse_sets(sets: list[str] | None) -> dict[str, Any]:
+    """``key=value`` overrides; the value is read as TOML (``2``, ``0.5``, ``"x"``, ``[1, 2]``)."""
+    import tomllib
+
+    out: dict[str, Any] = {}
+    for item in sets or []:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            _fail(f"--set {item!r}: expected key=value, e.g. soil.dimension=2")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        out[key.strip()] = value
+    return out
+
+
+def _run_campaign_with_progress(campaign, out: Path, scheduler: str | None,
+                                workers: int | None):
+    from rtdst.campaign import run_campaign
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn(
+            "{task.completed:.0f}/{task.total:.0f}"), TimeElapsedColumn(), console=err) as bar:
+        task = bar.add_task("cases", total=len(campaign.cases))
+
+        def update(done: int, running: int, failed: int, total: int) -> None:
+            bar.update(task, completed=done + failed, total=total,
+                       description=f"cases: {done} done, {running} running, {failed} failed")
+
+        return run_campaign(campaign, out, scheduler=scheduler, workers=workers,
+                            progress=update)
+
+
+def _campaign_outcome(result) -> None:
+    console.print(f"{len(result.done)} case(s) done, {len(result.failed)} failed, "
+                  f"{len(result.skipped)} already done (not rerun); summary in "
+                  f"{result.summary_path}")
+    for case in result.cases:
+        if case.get("status") == "failed":
+            err.print(f"[red]failed[/] {case['id']}: {case.get('error', '')}", soft_wrap=True)
+
+
+SchedulerOpt = Annotated[str | None, typer.Option(
+    help="Address of an existing dask scheduler, e.g. tcp://host:8786 (default: a local "
+         "cluster).")]
+WorkersOpt = Annotated[int | None, typer.Option(help="Workers of the local cluster.")]
+
+
+@app.command()
+def campaign(
+    path: Annotated[Path, typer.Argument(help="Campaign TOML (cases, sweeps, overrides).")],
+    out: Annotated[Path, typer.Option(help="Folder of the runs.")] = Path("runs"),
+    scheduler: SchedulerOpt = None,
+    workers: WorkersOpt = None,
+) -> None:
+    """Run every case of a campaign (simulation, test, rigid base) in parallel; resumable."""
+    from rtdst.campaign import load_campaign
+
+    try:
+        spec = load_campaign(path)
+    except ConfigError as error:
+        _fail(str(error))
+    result = _run_campaign_with_progress(spec, out, scheduler, workers)
+    _campaign_outcome(result)
+    if result.failed:
+        raise typer.Exit(1)
+
+
+@app.command()
+def report(
+    runs: Annotated[Path, typer.Argument(help="Folder of a campaign's runs.")],
+    out: Annotated[Path, typer.Option(help="Folder of the report.")] = Path("report"),
+) -> None:
+    """Build the HTML report (table, figures, summary CSV/JSON) of a campaign's runs."""
+    from rtdst.report import build_report
+
+    if not runs.is_dir():
+        _fail(f"{runs} is not a folder of runs")
+    index = build_report(runs, out)
+    console.print(f"wrote {index}")
+
+
+@app.command()
+def paper(
+    out: Annotated[Path, typer.Option(help="Folder of the report (runs go in out/runs).")]
+    = Path("report"),
+    scheduler: SchedulerOpt = None,
+    workers: WorkersOpt = None,
+    test: Annotated[bool, typer.Option(help="Run the real-time test of each case.")] = True,
+    set_: Annotated[list[str] | None, typer.Option(
+        "--set", help="Override for every case, key=value (repeatable), e.g. "
+                      "soil.dimension=2")] = None,
+) -> None:
+    """The paper's whole programme (§4): seven cases tested, simulated, compared, drawn."""
+    from rtdst.campaign import paper_campaign
+    from rtdst.report import build_report
+
+    try:
+        programme = paper_campaign(_parse_sets(set_), test=test)
+    except ConfigError as error:
+        _fail(str(error))
+    result = _run_campaign_with_progress(programme, out / "runs", scheduler, workers)
+    _campaign_outcome(result)
+    index = build_report(out / "runs", out)
+    console.print(f"wrote {index} — open it in a browser")
+    if result.failed:
+        raise typer.Exit(1)

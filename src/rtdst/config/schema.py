@@ -138,7 +138,7 @@ class TableLimits(_Section):
 
     acceleration: Positive = 2.0 * 9.80665
     velocity: Positive = 1.0
-    displacement: Positive = 0.5
+    displacement: Positive = 1.0
 
 
 class VirtualLab(_Section):

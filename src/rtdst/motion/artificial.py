@@ -9,8 +9,8 @@ Method (the classic spectrum-matching recipe, e.g. Gasparini & Vanmarcke's SIMQK
 3. then the Fourier amplitudes are corrected iteratively by the ratio of the target to the
    computed 5 %-damped pseudo-acceleration spectrum, interpolated over frequency, keeping the
    phases; each pass removes the mean and re-applies the envelope,
-4. finally the multiple of the envelope that zeroes the final velocity is removed (the
-   record ends at rest).
+4. finally ``(c1 + c2 t)·envelope`` is removed so that the final velocity and displacement
+   are zero (the record ends at rest, a shaking table can play it back).
 
 The result is a :class:`~rtdst.motion.records.Record` whose source text names every
 parameter, so a run can say exactly which wave it used.
@@ -33,11 +33,21 @@ def jennings_envelope(time: np.ndarray, rise: float, strong_end: float,
     return np.where(t > strong_end, np.exp(-decay * (t - strong_end)), env)
 
 
-def _end_at_rest(acc: np.ndarray, env: np.ndarray) -> np.ndarray:
-    """Subtract the multiple of the envelope that makes the final velocity zero (trapezoid)."""
-    w = np.ones_like(acc)
-    w[[0, -1]] = 0.5
-    return acc - env * (w @ acc) / (w @ env)
+def _integrals(acc: np.ndarray, dt: float) -> tuple[float, float]:
+    """Final velocity and displacement of ``acc`` from rest (trapezoidal / Newmark)."""
+    vel = np.concatenate([[0.0], np.cumsum(0.5 * dt * (acc[1:] + acc[:-1]))])
+    disp = np.concatenate([[0.0], np.cumsum(dt * vel[:-1] + dt * dt * (acc[:-1] / 3
+                                                                        + acc[1:] / 6))])
+    return float(vel[-1]), float(disp[-1])
+
+
+def _end_at_rest(acc: np.ndarray, env: np.ndarray, time: np.ndarray, dt: float) -> np.ndarray:
+    """Subtract ``(c1 + c2 t)·envelope`` so the record ends at rest: zero final velocity and
+    displacement (a baseline correction that keeps the record's shape in time)."""
+    shapes = [env, env * time]
+    m = np.array([_integrals(f, dt) for f in shapes]).T
+    c = np.linalg.solve(m, np.array(_integrals(acc, dt)))
+    return acc - c[0] * shapes[0] - c[1] * shapes[1]
 
 
 def spectrum_compatible(target: DesignSpectrum, duration: float = 20.0, dt: float = 0.01,
@@ -73,7 +83,7 @@ def spectrum_compatible(target: DesignSpectrum, duration: float = 20.0, dt: floa
         spectrum[band] *= np.interp(freq[band], control_f, ratio)
         acc = np.fft.irfft(spectrum, n)
         acc = env * (acc - acc.mean())
-    acc = _end_at_rest(acc, env)
+    acc = _end_at_rest(acc, env, time, dt)
     text = label or (
         f"artificial wave, GB 50011 spectrum-compatible (alpha_max={target.alpha_max:g}, "
         f"Tg={target.tg:g} s, damping={target.damping:g}), random phase seed {seed}, "
@@ -87,22 +97,27 @@ def paper_artificial_wave(seed: int = 2018) -> Record:
     """The default artificial wave: GB 50011 intensity 8, frequent, site II, group 2.
 
     The paper does not give its wave's parameters; these are assumed (DESIGN §3). The level
-    only sets the shape's scale — runs rescale the record to the target PGA.
+    only sets the shape's scale — runs rescale the record to the target PGA. Matched over
+    0.04–4 s: beyond that the long-period content would ask the table for more than 1 m of
+    stroke at 0.3 g.
     """
     target = gb50011_spectrum("8", "frequent", "II", 2, 0.05)
-    return spectrum_compatible(target, duration=20.0, dt=0.01, seed=seed, name="artificial")
+    return spectrum_compatible(target, duration=20.0, dt=0.01, seed=seed,
+                               period_range=(0.04, 4.0), name="artificial")
 
 
 def tianjin_substitute(seed: int = 1976) -> Record:
     """A SYNTHETIC SUBSTITUTE for the 1976 Tianjin record (no public copy is known).
 
     Spectrum-compatible with GB 50011 on soft soil (site class IV, group 3, Tg = 0.90 s),
-    the long-period character of the Tianjin soft-soil record; 25 s with a long strong phase.
+    the long-period character of the Tianjin soft-soil record; 25 s with a long strong phase;
+    matched over 0.04–3.5 s (0.6 m peak ground displacement at 0.3 g).
     Give the real record as a file (``ground_motion.record = "path"``) when you have it.
     """
     target = gb50011_spectrum("8", "frequent", "IV", 3, 0.05)
     label = ("SYNTHETIC SUBSTITUTE for the 1976 Tianjin record (not the recorded motion): "
-             "GB 50011 site IV, group 3 (Tg=0.90 s) spectrum-compatible, seed "
-             f"{seed}, 25 s at dt=0.01 s")
+             "GB 50011 site IV, group 3 (Tg=0.90 s) spectrum-compatible over 0.04-3.5 s, "
+             f"seed {seed}, 25 s at dt=0.01 s")
     return spectrum_compatible(target, duration=25.0, dt=0.01, seed=seed,
-                               envelope=(3.0, 14.0, 0.25), name="tianjin", label=label)
+                               envelope=(3.0, 14.0, 0.25), period_range=(0.04, 3.5),
+                               name="tianjin", label=label)
