@@ -72,7 +72,9 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=None)
     parser.add_argument("--rates", type=float, nargs="*", default=[1024.0, 2048.0, 4096.0])
     parser.add_argument("--modes", type=int, nargs="*", default=[60, 200, 500, 1000, 2000])
-    parser.add_argument("--rt-priority", type=int, default=50)
+    parser.add_argument("--rt-priority", type=int, default=None,
+                        help="SCHED_FIFO priority of the real-time runs (default: none)")
+    parser.add_argument("--no-compute", action="store_true", help="real-time runs only")
     args = parser.parse_args()
     over = {"ground_motion.duration": args.duration} if args.duration else {}
     out: dict[str, object] = {"machine": {"cpus": os.cpu_count(), "python":
@@ -84,22 +86,25 @@ def main() -> None:
     print(f"paper 3-D system: {model.soil.size} soil modes, {exc.time.size} steps at "
           f"{1 / exc.dt:g} Hz")
     compute = {}
-    for m in [model.soil.size, *args.modes]:
+    for m in [] if args.no_compute else [model.soil.size, *args.modes]:
         r = _run(padded_model(model, m), exc, realtime=False, rt_priority=None)
         compute[str(m)] = r
         c = r["compute_us"]
         print(f"  {m:5d} modes, real time off: median {c['median']:.1f} µs, p99 {c['p99']:.1f}, "
               f"p99.9 {c['p999']:.1f}, max {c['max']:.1f} ({r['soil_state_space']})")
-    out["compute_real_time_off"] = compute
-    half = 0.5e6 / 1024.0
-    fits = [int(m) for m, r in compute.items() if r["compute_us"]["p999"] < half]
-    out["capacity_modes_under_half_period_p999"] = max(fits) if fits else 0
-    print(f"  capacity (p99.9 < {half:.0f} µs): {out['capacity_modes_under_half_period_p999']}"
-          " modes (largest measured)")
+    if compute:
+        out["compute_real_time_off"] = compute
+        half = 0.5e6 / 1024.0
+        fits = [int(m) for m, r in compute.items() if r["compute_us"]["p999"] < half]
+        out["capacity_modes_under_half_period_p999"] = max(fits) if fits else 0
+        print(f"  capacity (p99.9 < {half:.0f} µs): "
+              f"{out['capacity_modes_under_half_period_p999']} modes (largest measured)")
 
     realtime = {}
     for rate in args.rates:
-        cfg_r = with_overrides(paper_config(), {**over, "analysis.rate_hz": rate})
+        # count every overrun over the whole record instead of stopping at the first
+        cfg_r = with_overrides(paper_config(), {**over, "analysis.rate_hz": rate,
+                                                "test.max_overruns": 10**9})
         model_r = build(cfg_r)
         r = _run(model_r, excitation_for(model_r), realtime=True, rt_priority=args.rt_priority)
         realtime[str(int(rate))] = r

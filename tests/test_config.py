@@ -33,9 +33,9 @@ def _problems(data: dict | str) -> list[tuple[str, str]]:
 
 
 def dumps_config_dict(data: dict) -> str:
-    from rtdst.config.loader import _to_toml
+    from rtdst.config.loader import to_toml
 
-    return _to_toml(data)
+    return to_toml(data)
 
 
 def test_paper_template_values_match_design():

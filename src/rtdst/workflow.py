@@ -91,13 +91,18 @@ def run_test(model: SystemModel, motion: Record | Excitation | None = None, *,
             if k % every == 0:
                 progress("testing (real time off)", k / test.n_steps)
 
+    # The loop busy-waits for its deadlines: waking from a sleep costs up to milliseconds on
+    # a virtual machine. Under SCHED_FIFO it sleeps half of each period, because a real-time
+    # task that never sleeps is throttled by Linux (sched_rt_runtime_us, 95 %).
+    period_us = 1e6 * test.dt
+    spin_us = period_us if rt_priority is None else 0.5 * period_us
     test.open()
     try:
         outcome = run_realtime(
             step, test.n_steps, 1.0 / test.dt, realtime=realtime,
             overrun=OverrunPolicy(tc.overrun_periods, tc.max_overruns),
             ramp=RampDown(lab.safe_command, lambda: test.last_command, tc.ramp_down),
-            rt_priority=rt_priority)
+            spin_us=spin_us, rt_priority=rt_priority)
     finally:
         test.close()
     result = result_of_test(test, outcome)

@@ -47,7 +47,7 @@ from pydantic import (
 )
 
 from rtdst.config import ConfigError, SystemConfig, dumps_config, load_config, paper_config
-from rtdst.config.loader import _pydantic_problems, with_overrides
+from rtdst.config.loader import pydantic_problems, with_overrides
 from rtdst.motion.records import known_records
 
 PAPER_SYSTEM = "paper"
@@ -190,7 +190,7 @@ def validate_campaign(data: dict[str, Any], source: str = "campaign",
     try:
         spec = CampaignSpec.model_validate(data)
     except ValidationError as error:
-        raise ConfigError(_pydantic_problems(error), source) from None
+        raise ConfigError(pydantic_problems(error), source) from None
     base_dir = Path.cwd() if base_dir is None else Path(base_dir)
     problems: list[tuple[str, str]] = []
     shared = _shared_config(spec, base_dir, problems)

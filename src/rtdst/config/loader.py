@@ -35,7 +35,8 @@ def _field_name(loc: tuple[Any, ...]) -> str:
     return name or "(top level)"
 
 
-def _pydantic_problems(error: ValidationError) -> list[tuple[str, str]]:
+def pydantic_problems(error: ValidationError) -> list[tuple[str, str]]:
+    """pydantic's errors as ``(field, reason)`` pairs in this project's wording."""
     problems = []
     for item in error.errors(include_url=False):
         reason = item["msg"]
@@ -138,7 +139,7 @@ def validate(data: dict[str, Any], source: str = "configuration",
     try:
         cfg = SystemConfig.model_validate(data)
     except ValidationError as error:
-        raise ConfigError(_pydantic_problems(error), source) from None
+        raise ConfigError(pydantic_problems(error), source) from None
     problems = system_problems(cfg, base_dir)
     if problems:
         raise ConfigError(problems, source)
@@ -169,7 +170,7 @@ def load_config(path: str | Path) -> SystemConfig:
 
 def dumps_config(cfg: SystemConfig) -> str:
     """TOML text of a configuration (no comments); used to store it with results."""
-    return _to_toml(cfg.model_dump(mode="json", exclude_none=True))
+    return to_toml(cfg.model_dump(mode="json", exclude_none=True))
 
 
 def _toml_value(value: Any) -> str:
@@ -184,7 +185,8 @@ def _toml_value(value: Any) -> str:
     return str(value)
 
 
-def _to_toml(data: dict[str, Any], prefix: str = "") -> str:
+def to_toml(data: dict[str, Any], prefix: str = "") -> str:
+    """TOML text of plain data (tables and arrays of tables nested under ``prefix``)."""
     lines: list[str] = []
     tables: list[tuple[str, Any]] = []
     for key, value in data.items():
@@ -198,10 +200,10 @@ def _to_toml(data: dict[str, Any], prefix: str = "") -> str:
     for key, value in tables:
         name = f"{prefix}{key}"
         if isinstance(value, dict):
-            out += f"\n\n[{name}]\n" + _to_toml(value, name + ".")
+            out += f"\n\n[{name}]\n" + to_toml(value, name + ".")
         else:
             for item in value:
-                out += f"\n\n[[{name}]]\n" + _to_toml(item, name + ".")
+                out += f"\n\n[[{name}]]\n" + to_toml(item, name + ".")
     return out.strip() + "\n"
 
 
