@@ -15,13 +15,14 @@ load average before it, and every case its CPU time beside its wall time.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
+import sys
 import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).parent))
+from _common import machine, write_json
 from rtdst.campaign import paper_campaign, run_campaign
 
 
@@ -74,14 +75,10 @@ def main() -> None:
         "benchmark": "paper programme (7 cases, 3-D soil, 1024 Hz), cold reduction cache, "
                      "real time off",
         "test_included": test,
-        "machine": {"python": platform.python_version(), "processor": platform.processor(),
-                    "cpus": os.cpu_count()},
+        "machine": machine(),
         "runs": rows,
     }
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
-        print(f"wrote {args.json}")
+    write_json(report, args.json)
 
 
 if __name__ == "__main__":

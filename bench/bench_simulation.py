@@ -14,15 +14,15 @@ full-order 2-D model (1 m elements) beside them. Reduced runs are timed after a 
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
+import sys
 import time
 from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).parent))
+from _common import machine, write_json
 from rtdst.config import paper_config, with_overrides
 from rtdst.solvers import simulate_monolithic
 
@@ -126,14 +126,10 @@ def main() -> None:
         rows.append(_summary(label, model, exc, seconds, result))
     report = {
         "benchmark": "monolithic simulation, El Centro 1940 (PEER 180°, 53.7 s), 1024 Hz",
-        "machine": {"python": platform.python_version(), "processor": platform.processor(),
-                    "cpus": os.cpu_count()},
+        "machine": machine(),
         "runs": rows,
     }
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
-        print(f"wrote {args.json}")
+    write_json(report, args.json)
 
 
 if __name__ == "__main__":

@@ -17,14 +17,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).parent))
+from _common import machine, write_json
 from rtdst.config import paper_config, with_overrides
 from rtdst.workflow import build, excitation_for, run_test
 
@@ -77,8 +78,7 @@ def main() -> None:
     parser.add_argument("--no-compute", action="store_true", help="real-time runs only")
     args = parser.parse_args()
     over = {"ground_motion.duration": args.duration} if args.duration else {}
-    out: dict[str, object] = {"machine": {"cpus": os.cpu_count(), "python":
-                                          platform.python_version()}}
+    out: dict[str, object] = {"machine": machine()}
 
     cfg = with_overrides(paper_config(), over)
     model = build(cfg)
@@ -113,9 +113,7 @@ def main() -> None:
               f"compute median {c['median']:.1f} / p99.9 {c['p999']:.1f} µs, lateness p99.9 "
               f"{lt['p999']:.1f} µs — {r['stopped_because']}")
     out["real_time"] = realtime
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(out, indent=2))
-    print(f"wrote {args.json}")
+    write_json(out, args.json)
 
 
 if __name__ == "__main__":

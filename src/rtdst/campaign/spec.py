@@ -47,7 +47,7 @@ from pydantic import (
 )
 
 from rtdst.config import ConfigError, SystemConfig, dumps_config, load_config, paper_config
-from rtdst.config.loader import pydantic_problems, with_overrides
+from rtdst.config.loader import pydantic_problems, read_text, with_overrides
 from rtdst.motion.records import known_records
 
 PAPER_SYSTEM = "paper"
@@ -165,13 +165,7 @@ class Campaign:
 def load_campaign(path: str | Path) -> Campaign:
     """Read and validate a campaign file; paths in it are relative to its folder."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise ConfigError([("(file)", f"cannot be read: {error.strerror}")], str(path)) from None
-    except UnicodeDecodeError:
-        raise ConfigError([("(file)", "is not UTF-8 text")], str(path)) from None
-    return loads_campaign(text, str(path), path.parent)
+    return loads_campaign(read_text(path), str(path), path.parent)
 
 
 def loads_campaign(text: str, source: str = "campaign", base_dir: Path | None = None) -> Campaign:

@@ -156,16 +156,20 @@ def loads_config(text: str, source: str = "configuration",
     return validate(data, source, base_dir)
 
 
-def load_config(path: str | Path) -> SystemConfig:
-    """Read and validate a configuration file (TOML)."""
-    path = Path(path)
+def read_text(path: Path) -> str:
+    """A configuration file's text, or a :class:`ConfigError` saying why it cannot be read."""
     try:
-        text = path.read_text(encoding="utf-8")
+        return path.read_text(encoding="utf-8")
     except OSError as error:
         raise ConfigError([("(file)", f"cannot be read: {error.strerror}")], str(path)) from None
     except UnicodeDecodeError:
         raise ConfigError([("(file)", "is not UTF-8 text")], str(path)) from None
-    return loads_config(text, str(path), path.parent)
+
+
+def load_config(path: str | Path) -> SystemConfig:
+    """Read and validate a configuration file (TOML)."""
+    path = Path(path)
+    return loads_config(read_text(path), str(path), path.parent)
 
 
 def dumps_config(cfg: SystemConfig) -> str:
