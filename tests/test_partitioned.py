@@ -51,6 +51,11 @@ def test_ideal_lab_reproduces_the_monolithic_simulation(pga: float, coupling: st
             assert metrics["nrms_pct"] < 5.0, (name, response, metrics)
     if pga == 0.3:
         assert np.abs(sim["S1_shear"].values[:, 0]).max() > 35.9e3
+    if coupling == "stabilised":
+        # the numerical S2 is solved with the soil (no lag): only S1's exchange lags
+        # (measured 0.002 % on the peaks, 0.005 % NRMS; 0.4 % with the paper's lag)
+        for metrics in result["S2"].values():
+            assert abs(metrics["error_pct"]) < 0.05 and metrics["nrms_pct"] < 0.1, metrics
 
 
 def _heavy_stiff_buildings():
@@ -85,6 +90,18 @@ def test_paper_coupling_is_refused_where_unstable_and_stabilised_runs():
     ts = run_test(build(stable), exc, lab=rigid_lab)
     assert ts.attrs["stopped_because"] == "completed"
     assert np.all(np.isfinite(ts["S1_displacement"].values))
+
+
+def test_stabilised_stays_stable_with_heavy_flexible_buildings():
+    """1000× the paper's floor masses at the same storey stiffness: the flexible buildings
+    filter the exchange; both couplings stay at ρ < 1 (measured 0.99999; the stabilised
+    scheme lagging its numerical building too measured 1.011)."""
+    heavy = [1700.0 * 1000] * 3 + [1540.0 * 1000]
+    model = build(with_overrides(paper_config(), {
+        **SMALL, "buildings[0].floor_masses": heavy, "buildings[1].floor_masses": heavy,
+        "buildings[0].fixed_base_period": None}))
+    for coupling in ("paper", "stabilised"):
+        assert spectral_radius(model, coupling, model.dt, "S1", exact_rocking=True) < 1.0
 
 
 def test_paper_system_loop_is_stable_with_both_couplings():

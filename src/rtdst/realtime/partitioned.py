@@ -15,9 +15,13 @@ Couplings (DESIGN §2.5):
 - ``paper`` — Eq. 8 as written: the soil (``M* = I``) is loaded by the buildings' *absolute*
   accelerations, whose rigid-body part ``B_j q̈_D`` is one step old: an explicit added mass,
   stable only while ``Σ B_jᵀ M_j B_j`` is small against the soil's modal mass;
-- ``stabilised`` — the known rigid-body added mass moves to the soil's left-hand side
-  (``M = I + Σ B_jᵀ M_j B_j``) and only the deformational part ``M_j (ü_g + q̈_j)`` — the
-  measured acceleration less the rigid-body motion that was commanded — enters the load.
+- ``stabilised`` — nothing numerical is lagged: the physical building's known rigid-body
+  added mass moves to the soil's left-hand side (``M = I + B_Pᵀ M_P B_P``) and only its
+  measured deformational part ``M_P (ü_g + q̈_P)`` — the measured acceleration less the
+  rigid-body motion that was commanded — enters the load, while the numerical buildings are
+  solved *with* the soil in one Newton iteration on ``[q_j, ü_c, φ̈_c]`` (the soil's FOH
+  output is affine in the step's input, ``y_k = y_pre + E u_k``), as in the monolithic
+  scheme.
 
 :func:`spectral_radius` gives the radius of the linearised coupled step (elastic buildings,
 ideal lab) for either coupling; :class:`PartitionedTest` refuses a loop whose radius exceeds
@@ -43,9 +47,10 @@ from rtdst.realtime.compensation import (
     extrapolate_push,
 )
 from rtdst.realtime.soil_step import SoilStateSpace
-from rtdst.solvers.kernels import newton_buildings
+from rtdst.solvers.kernels import newton_buildings, solve_dense
 from rtdst.solvers.monolithic import newmark_coefficients
 from rtdst.substructures.building import ShearBuilding
+from rtdst.substructures.hysteresis import bilinear_storeys, floor_forces
 
 Coupling = Literal["paper", "stabilised"]
 
@@ -63,19 +68,24 @@ class LoopUnstable(RuntimeError):
     """The coupled step's spectral radius exceeds one (DESIGN §2.5)."""
 
 
-def added_mass(model: SystemModel) -> np.ndarray:
-    """``Σ B_jᵀ M_j B_j`` — the rigid-body added mass of the buildings on the soil (§2.4)."""
+def added_mass(model: SystemModel, names: list[str] | None = None) -> np.ndarray:
+    """``Σ B_jᵀ M_j B_j`` — the rigid-body added mass of the buildings (all, or ``names``)
+    on the soil (DESIGN §2.4)."""
     ns = model.soil.size
     out = np.zeros((ns, ns))
     for b in model.buildings:
+        if names is not None and b.name not in names:
+            continue
         bj = model.coupling[b.name]
         out += bj.T @ (b.masses[:, None] * bj)
     return out
 
 
-def soil_state_space(model: SystemModel, coupling: Coupling, dt: float) -> SoilStateSpace:
-    """Eq. 8 as an exact FOH state-space model; ``stabilised`` adds ``Σ BᵀMB`` to ``M*``."""
-    extra = added_mass(model) if coupling == "stabilised" else None
+def soil_state_space(model: SystemModel, coupling: Coupling, dt: float,
+                     physical: str) -> SoilStateSpace:
+    """Eq. 8 as an exact FOH state-space model; ``stabilised`` adds the physical building's
+    ``B_Pᵀ M_P B_P`` to ``M*`` (the numerical buildings are then solved with the soil)."""
+    extra = added_mass(model, [physical]) if coupling == "stabilised" else None
     return SoilStateSpace.for_branch(model.soil, model.platform_names, dt, added_mass=extra)
 
 
@@ -111,7 +121,7 @@ def spectral_radius(model: SystemModel, coupling: Coupling, dt: float,
     itself over one step with no ground motion; its largest eigenvalue modulus decides
     stability (> 1: the test diverges).
     """
-    ss = soil_state_space(model, coupling, dt)
+    ss = soil_state_space(model, coupling, dt, physical or "")
     phi, g0, g1, c_out, d_out = ss.discrete_matrices()
     ns2, n_in, n_out = phi.shape[0], g0.shape[1], c_out.shape[0]
     npl = len(model.platform_names)
@@ -120,28 +130,48 @@ def spectral_radius(model: SystemModel, coupling: Coupling, dt: float,
     sizes = [ns2, n_in, 2 * npl] + [3 * b.n for b in model.buildings]
     offs = np.concatenate([[0], np.cumsum(sizes)])
     dim = int(offs[-1])
+    implicit = coupling == "stabilised"
 
-    def step(s: np.ndarray) -> np.ndarray:
-        x, u_prev, lag = s[:ns2], s[ns2:ns2 + n_in], s[offs[2]:offs[3]].reshape(npl, 2)
-        out = np.zeros(dim)
+    def buildings(s: np.ndarray, lag: np.ndarray, now: np.ndarray, out: np.ndarray
+                  ) -> np.ndarray:
+        """Building steps and the soil input; numerical ones see ``now`` if implicit."""
         u = np.zeros(n_in)
         for j, (b, (a_map, e_map)) in enumerate(zip(model.buildings, maps, strict=True)):
             p = model.platform_names.index(b.platform)
-            rigid = lag[p, 0] + b.heights * lag[p, 1]
-            if b.name == physical and not exact_rocking:
-                base = np.full(b.n, lag[p, 0] + b.kappa * lag[p, 1])
+            is_phys = b.name == physical
+            seen = now if implicit and not is_phys else lag
+            rigid = seen[p, 0] + b.heights * seen[p, 1]
+            if is_phys and not exact_rocking:
+                base = np.full(b.n, seen[p, 0] + b.kappa * seen[p, 1])
             else:
                 base = rigid
             z = a_map @ s[offs[3 + j]:offs[4 + j]] + e_map @ base
             out[offs[3 + j]:offs[4 + j]] = z
             acc = base + z[2 * b.n:]
-            if b.name == physical and not exact_rocking:
-                acc = acc + (b.heights - b.kappa) * lag[p, 1]
-            if coupling == "stabilised":
+            if is_phys and not exact_rocking:
+                acc = acc + (b.heights - b.kappa) * seen[p, 1]
+            if implicit and is_phys:
                 acc = acc - rigid
             u[kgrp + 2 * p] += b.masses @ acc
             u[kgrp + 2 * p + 1] += (b.masses * b.heights) @ acc
-        x_new = phi @ x + g0 @ u_prev + g1 @ u
+        return u
+
+    def step(s: np.ndarray) -> np.ndarray:
+        x, u_prev, lag = s[:ns2], s[ns2:ns2 + n_in], s[offs[2]:offs[3]].reshape(npl, 2)
+        out = np.zeros(dim)
+        x_pre = phi @ x + g0 @ u_prev
+        y_pre = c_out[n_out // 2:] @ x_pre
+        e_acc = (c_out @ g1 + d_out)[n_out // 2:]
+        # y_acc = y_pre + E u(y_acc): affine in y_acc; solve (I − E U) y = y_pre + E u0
+        u0 = buildings(s, lag, np.zeros((npl, 2)), out)
+        if implicit:
+            cols = [buildings(s, lag, e.reshape(npl, 2), out) - u0 for e in np.eye(2 * npl)]
+            umat = np.column_stack(cols)
+            y_acc = np.linalg.solve(np.eye(2 * npl) - e_acc @ umat, y_pre + e_acc @ u0)
+            u = buildings(s, lag, y_acc.reshape(npl, 2), out)
+        else:
+            u = u0
+        x_new = x_pre + g1 @ u
         y = c_out @ x_new + d_out @ u
         out[:ns2] = x_new
         out[ns2:ns2 + n_in] = u
@@ -152,15 +182,131 @@ def spectral_radius(model: SystemModel, coupling: Coupling, dt: float,
     return float(np.abs(np.linalg.eigvals(g)).max())
 
 
+@njit(cache=True, nogil=True)
+def _implicit_buildings_and_soil(k, par, ug, u_now, uknown, ypre, e_out, npl, kgrp, bm, bk1, bfy,
+                                 balpha, bstart, bplat, bh, bc, ub, vb, ab, plastic, work,
+                                 jac, zvec, yacc):
+    """Numerical buildings and the soil's platform accelerations at ``t_k`` together.
+
+    Unknowns ``z = [q (numerical floors), ü_c, φ̈_c per platform]``; equations: Newmark on
+    each floor, ``m q̈ + (C q̇)_i + f_i(q) + m (ü_g + ü_c + h φ̈_c) = 0``, and the soil's
+    output, affine in the step's input, ``y_acc = y_pre + E u(z)`` (the buildings' base shear
+    and moment from their absolute accelerations). ``u_now`` holds the known inputs on entry
+    (load groups, physical building) and the full input on return. Returns
+    ``(iterations, status)``.
+    """
+    n_in = u_now.size
+    nb = bm.size
+    ny = 2 * npl
+    dt, a0, a1, a2, a3 = par[_DT], par[_A0], par[_A1], par[_A2], par[_A3]
+    tol = par[_TOL]
+    maxit = int(par[_MAXIT])
+    u, drift, shear, tangent = work[0], work[2], work[3], work[4]
+    ptrial, fint, qdd, qd = work[5], work[6], work[7], work[8]
+    for j in range(n_in):
+        uknown[j] = u_now[j]
+    for i in range(nb):
+        u[i] = ub[i] + dt * vb[i] + 0.25 * dt * dt * ab[i]
+    for r in range(ny):
+        yacc[r] = ypre[ny + r]
+    iters = 0
+    while True:
+        for j in range(balpha.size):
+            s0, s1 = bstart[j], bstart[j + 1]
+            drift[s0] = u[s0]
+            for i in range(s0 + 1, s1):
+                drift[i] = u[i] - u[i - 1]
+            bilinear_storeys(drift[s0:s1], bk1[s0:s1], bfy[s0:s1], balpha[j], plastic[s0:s1],
+                             shear[s0:s1], tangent[s0:s1], ptrial[s0:s1])
+            floor_forces(shear[s0:s1], fint[s0:s1])
+        for i in range(nb):
+            qdd[i] = a0 * (u[i] - ub[i]) - a2 * vb[i] - a3 * ab[i]
+            qd[i] = a1 * (u[i] - ub[i]) - vb[i]
+        for j in range(n_in):
+            u_now[j] = uknown[j]
+        rmax = 0.0
+        scale = 0.0
+        for i in range(nb):
+            p = bplat[i]
+            base = ug[k, p] + yacc[2 * p] + bh[i] * yacc[2 * p + 1]
+            inertia = bm[i] * (base + qdd[i])
+            u_now[kgrp + 2 * p] += inertia
+            u_now[kgrp + 2 * p + 1] += inertia * bh[i]
+            damp = 0.0
+            for j in range(nb):
+                damp += bc[i, j] * qd[j]
+            res = inertia + damp + fint[i]
+            zvec[i] = -res
+            rmax = max(rmax, abs(res))
+            scale = max(scale, abs(inertia), abs(damp), abs(fint[i]))
+        ymax = 0.0
+        yscale = 0.0
+        for r in range(ny):
+            val = ypre[ny + r]
+            for j in range(n_in):
+                val += e_out[ny + r, j] * u_now[j]
+            res = yacc[r] - val
+            zvec[nb + r] = -res
+            ymax = max(ymax, abs(res))
+            yscale = max(yscale, abs(val), abs(yacc[r]))
+        if not (np.isfinite(rmax) and np.isfinite(ymax)):
+            return iters, 2
+        if rmax <= tol * scale and ymax <= tol * yscale:
+            break
+        if iters >= maxit:
+            return iters, 1
+        n = nb + ny
+        for i in range(n):
+            for j in range(n):
+                jac[i, j] = 0.0
+        for i in range(nb):
+            for j in range(nb):
+                jac[i, j] = a1 * bc[i, j]
+            jac[i, i] += a0 * bm[i]
+        for j in range(balpha.size):
+            for i in range(bstart[j], bstart[j + 1]):
+                jac[i, i] += tangent[i]
+                if i + 1 < bstart[j + 1]:
+                    jac[i, i] += tangent[i + 1]
+                    jac[i, i + 1] -= tangent[i + 1]
+                    jac[i + 1, i] -= tangent[i + 1]
+        for r in range(ny):
+            jac[nb + r, nb + r] = 1.0
+        for i in range(nb):
+            p = bplat[i]
+            m, h = bm[i], bh[i]
+            jac[i, nb + 2 * p] = m
+            jac[i, nb + 2 * p + 1] = m * h
+            for r in range(ny):
+                e0 = e_out[ny + r, kgrp + 2 * p]
+                e1 = e_out[ny + r, kgrp + 2 * p + 1]
+                jac[nb + r, i] = -a0 * m * (e0 + e1 * h)
+                jac[nb + r, nb + 2 * p] -= m * (e0 + e1 * h)
+                jac[nb + r, nb + 2 * p + 1] -= m * h * (e0 + e1 * h)
+        solve_dense(jac, zvec)
+        for i in range(nb):
+            u[i] += zvec[i]
+        for r in range(ny):
+            yacc[r] += zvec[nb + r]
+        iters += 1
+    for i in range(nb):
+        ub[i] = u[i]
+        vb[i] = qd[i]
+        ab[i] = qdd[i]
+        plastic[i] = ptrial[i]
+    return iters, 0
+
+
 # --------------------------------------------------------------------------- the kernel
-def _make_loop_step(soil_step, soil_output):
-    """The per-step kernel, specialised on the soil's compiled step and output kernels."""
+def _make_loop_step(soil_step, soil_output, soil_propagate, soil_complete):
+    """The per-step kernel, specialised on the soil's compiled kernels."""
 
     @njit(nogil=True)
     def loop_step(k, meas, par, ug, g, soil_arrays, state, u_prev, u_now, y, lag,
                   pm, ph, pplat, bm, bk1, bfy, balpha, bstart, bplat, bh, bc, slin,
                   ub, vb, ab, plastic, work, kmat, soil_rhs, zero_ug, cmd,
-                  fit, hist, est_par, est_state, cbuf, abuf, rec):
+                  fit, hist, est_par, est_state, cbuf, abuf, rec, ypre, e_out, jac, zvec,
+                  yacc, uknown):
         """Steps 2–5 of the loop at step ``k`` (module docstring); returns a status code."""
         n_p = pm.size
         npl = lag.shape[0]
@@ -189,39 +335,54 @@ def _make_loop_step(soil_step, soil_output):
             u_now[kgrp + 2 * pplat] += pm[i] * a
             u_now[kgrp + 2 * pplat + 1] += pm[i] * ph[i] * a
         col += 3 * n_p
-        # 3. the numerical buildings: base ü_g + ü_c + h φ̈_c, Newmark–Newton (Eq. 9–10)
         iters = 0
-        if nb > 0:
+        if stab and k > 0:
+            # 3+4 solved together: numerical buildings and the soil's output at t_k
+            soil_propagate(*soil_arrays, state, u_prev, ypre)
+            iters, status = _implicit_buildings_and_soil(
+                k, par, ug, u_now, uknown, ypre, e_out, npl, kgrp, bm, bk1, bfy, balpha,
+                bstart, bplat, bh, bc, ub, vb, ab, plastic, work, jac, zvec, yacc)
+            if status != 0:
+                return NEWTON_FAILED if status == 1 else NOT_FINITE
+            soil_complete(*soil_arrays, state, u_now, ypre, y)
             for i in range(nb):
                 p = bplat[i]
-                soil_rhs[i] = -bm[i] * (ug[k, p] + lag[p, 0] + bh[i] * lag[p, 1])
-            if k == 0:
-                for i in range(nb):
-                    ab[i] = soil_rhs[i] / bm[i]
-            else:
-                iters, status = newton_buildings(
-                    soil_rhs, zero_ug, par[_DT], par[_A0], par[_A1], par[_A2], par[_A3],
-                    par[_TOL], int(par[_MAXIT]), bm, bk1, bfy, balpha, bstart, bplat, bc,
-                    slin, ub, vb, ab, plastic, work, kmat)
-                if status != 0:
-                    return NEWTON_FAILED if status == 1 else NOT_FINITE
-            for i in range(nb):
-                p = bplat[i]
-                rigid = lag[p, 0] + bh[i] * lag[p, 1]
-                a = ug[k, p] + rigid + ab[i]
                 row[col + i] = ub[i]
-                row[col + nb + i] = a
-                row[col + 2 * nb + i] = work[2, i] if k > 0 else 0.0
-                row[col + 3 * nb + i] = work[3, i] if k > 0 else 0.0
-                if stab:
-                    a -= rigid
-                u_now[kgrp + 2 * p] += bm[i] * a
-                u_now[kgrp + 2 * p + 1] += bm[i] * bh[i] * a
-        # 4. the soil (Eq. 8): exact FOH step to t_k, outputs at t_k
-        if k == 0:
-            soil_output(*soil_arrays, state, u_now, y)
+                row[col + nb + i] = ug[k, p] + y[2 * npl + 2 * p] + bh[i] * y[
+                    2 * npl + 2 * p + 1] + ab[i]
+                row[col + 2 * nb + i] = work[2, i]
+                row[col + 3 * nb + i] = work[3, i]
         else:
-            soil_step(*soil_arrays, state, u_prev, u_now, y)
+            # 3. numerical buildings: base ü_g + ü_c + h φ̈_c of step k−1, Newmark–Newton
+            if nb > 0:
+                for i in range(nb):
+                    p = bplat[i]
+                    soil_rhs[i] = -bm[i] * (ug[k, p] + lag[p, 0] + bh[i] * lag[p, 1])
+                if k == 0:
+                    for i in range(nb):
+                        ab[i] = soil_rhs[i] / bm[i]
+                else:
+                    iters, status = newton_buildings(
+                        soil_rhs, zero_ug, par[_DT], par[_A0], par[_A1], par[_A2], par[_A3],
+                        par[_TOL], int(par[_MAXIT]), bm, bk1, bfy, balpha, bstart, bplat, bc,
+                        slin, ub, vb, ab, plastic, work, kmat)
+                    if status != 0:
+                        return NEWTON_FAILED if status == 1 else NOT_FINITE
+                for i in range(nb):
+                    p = bplat[i]
+                    rigid = lag[p, 0] + bh[i] * lag[p, 1]
+                    a = ug[k, p] + rigid + ab[i]
+                    row[col + i] = ub[i]
+                    row[col + nb + i] = a
+                    row[col + 2 * nb + i] = work[2, i] if k > 0 else 0.0
+                    row[col + 3 * nb + i] = work[3, i] if k > 0 else 0.0
+                    u_now[kgrp + 2 * p] += bm[i] * a
+                    u_now[kgrp + 2 * p + 1] += bm[i] * bh[i] * a
+            # 4. the soil (Eq. 8): exact FOH step to t_k, outputs at t_k
+            if k == 0:
+                soil_output(*soil_arrays, state, u_now, y)
+            else:
+                soil_step(*soil_arrays, state, u_prev, u_now, y)
         finite = True
         for p in range(npl):
             lag[p, 0] = y[2 * npl + 2 * p]
@@ -330,7 +491,7 @@ class PartitionedTest:
                 f"{self.radius:.4f} > 1 (the buildings' rigid-body added mass is too large "
                 "for the explicit exchange); use test.coupling = 'stabilised', or "
                 "test.force = true to run it anyway")
-        self.ss = soil_state_space(model, coupling, dt)
+        self.ss = soil_state_space(model, coupling, dt, self.physical.name)
         names = model.platform_names
         a0, a1, a2, a3 = newmark_coefficients(dt)
         an = model.config.analysis
@@ -385,8 +546,13 @@ class PartitionedTest:
         self._arrays.update(fit=self.extrapolator.fit, hist=self.extrapolator.hist,
                             est_par=self.estimator.par, est_state=self.estimator.state,
                             cbuf=self.estimator.cbuf, abuf=self.estimator.abuf,
-                            rec=self.rec)
-        self._kernel = _make_loop_step(self.ss.kernels.step, self.ss.kernels.output)
+                            rec=self.rec, ypre=np.zeros(self.ss.n_out),
+                            e_out=np.ascontiguousarray(self.ss.E),
+                            jac=np.zeros((nb + 2 * len(names), nb + 2 * len(names))),
+                            zvec=np.zeros(nb + 2 * len(names)), yacc=np.zeros(2 * len(names)),
+                            uknown=np.zeros(self.ss.n_in))
+        kern = self.ss.kernels
+        self._kernel = _make_loop_step(kern.step, kern.output, kern.propagate, kern.complete)
         self._args: tuple = ()
         self.setup = LabSetup(dt, self.physical.n, steps, limits or TableLimits(),
                               self.physical.name)
@@ -403,7 +569,8 @@ class PartitionedTest:
                       a["bk1"], a["bfy"], a["balpha"], a["bstart"], a["bplat"], a["bh"],
                       a["bc"], a["slin"], a["ub"], a["vb"], a["ab"], a["plastic"], a["work"],
                       a["kmat"], a["soil_rhs"], a["zero_ug"], a["cmd"], a["fit"], a["hist"],
-                      a["est_par"], a["est_state"], a["cbuf"], a["abuf"], a["rec"])
+                      a["est_par"], a["est_state"], a["cbuf"], a["abuf"], a["rec"], a["ypre"],
+                      a["e_out"], a["jac"], a["zvec"], a["yacc"], a["uknown"])
         self._warm_kernel()
         self.lab.warmup()
         self.lab.open(self.setup)

@@ -36,7 +36,7 @@ NOT_FINITE = 2
 
 
 @njit(cache=True, nogil=True)
-def _solve_dense(a: np.ndarray, b: np.ndarray) -> None:
+def solve_dense(a: np.ndarray, b: np.ndarray) -> None:
     """Solve ``a x = b`` in place (``b`` ← ``x``, ``a`` destroyed), partial pivoting."""
     n = b.size
     for k in range(n):
@@ -139,7 +139,7 @@ def newton_buildings(soil_rhs: np.ndarray, ug: np.ndarray, dt: float, a0: float,
                     kmat[i, i] += tangent[i + 1]
                     kmat[i, i + 1] -= tangent[i + 1]
                     kmat[i + 1, i] -= tangent[i + 1]
-        _solve_dense(kmat, du)
+        solve_dense(kmat, du)
         for i in range(nb):
             u[i] += du[i]
         iterations += 1
