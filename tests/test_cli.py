@@ -88,3 +88,48 @@ def test_modes_and_simulate(tmp_path: Path):
     assert np.isclose(np.abs(ds["S1_displacement"].values[:, -1]).max(),
                       peaks["S1"]["top_displacement"])
     assert "S1" in result.output and "top displacement" in result.output
+
+
+def test_test_command_and_compare(tmp_path: Path):
+    """`rtdst test --no-realtime` prints peaks, the comparison and the timing, writes the
+    issue's summary layout; `rtdst compare` reads the files back."""
+    config = _small_config(tmp_path)
+    out, summary = tmp_path / "test.nc", tmp_path / "test.json"
+    result = runner.invoke(app, ["test", str(config), "--no-realtime", "--lab", "ideal",
+                                 "--duration", "2", "--out", str(out), "--summary",
+                                 str(summary)], env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    data = json.loads(summary.read_text())
+    assert data["timing"]["stopped_because"] == "completed"
+    assert set(data["timing"]["compute_us"]) == {"median", "p99", "p999", "max"}
+    s1 = data["comparison"]["S1"]["top_displacement"]
+    assert {"test", "numerical", "error_pct", "nrms_pct"} <= set(s1)
+    assert abs(s1["error_pct"]) < 1.0
+    assert "loop timing" in result.output and "peak error" in result.output
+
+    sim = tmp_path / "sim.nc"
+    assert runner.invoke(app, ["simulate", str(config), "--duration", "2",
+                               "--out", str(sim)]).exit_code == 0
+    cmp_json = tmp_path / "cmp.json"
+    result = runner.invoke(app, ["compare", str(out), str(sim), "--summary", str(cmp_json)])
+    assert result.exit_code == 0, result.output
+    assert json.loads(cmp_json.read_text())["S1"]["top_displacement"]["error_pct"] == (
+        pytest.approx(s1["error_pct"]))
+
+
+def test_campaign_and_report_commands(tmp_path: Path):
+    """A one-case campaign file through `rtdst campaign`, then `rtdst report`."""
+    system = _small_config(tmp_path)
+    spec = tmp_path / "cases.toml"
+    spec.write_text(f'system = "{system.name}"\n[defaults]\n"ground_motion.duration" = 2.0\n'
+                    '"analysis.rate_hz" = 256.0\n\n[[cases]]\nrecord = "elcentro"\n'
+                    'pga_g = 0.1\nrigid = true\n')
+    runs, report = tmp_path / "runs", tmp_path / "report"
+    result = runner.invoke(app, ["campaign", str(spec), "--out", str(runs), "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    assert "1 case(s) done, 0 failed" in result.output
+    result = runner.invoke(app, ["report", str(runs), "--out", str(report)])
+    assert result.exit_code == 0, result.output
+    assert (report / "index.html").is_file() and (report / "summary.csv").is_file()
+    bad = runner.invoke(app, ["campaign", str(tmp_path / "missing.toml")])
+    assert bad.exit_code == 2 and "cannot be read" in bad.output

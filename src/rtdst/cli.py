@@ -191,8 +191,8 @@ def simulate(
         _fail(str(error), 1)
     result = peaks(ds)
     order = ds.attrs.get("soil_order", "")
-    console.print(_peaks_table(result, f"peaks — {ds.attrs.get('record', '')}, "
-                                       f"{ds.attrs.get('pga_g', 0):.3g} g, {order} soil"))
+    console.print(_peaks_table(result, f"peaks — {ds.attrs.get('record', '')} "
+                                       f"(PGA {ds.attrs.get('pga_g', 0):.3g} g), {order} soil"))
     if out is not None:
         save(ds, out)
         console.print(f"wrote {out}")
@@ -277,8 +277,8 @@ def run_test_command(
     result = {"S": peaks(ts)}
     comparison = compare(ts, sim) if ts.sizes["time"] > 1 else {}
     timing = json.loads(ts.attrs["timing"])
-    console.print(_peaks_table(result["S"], f"test peaks — {ts.attrs['record']}, "
-                                            f"{ts.attrs['pga_g']:.3g} g, lab {cfg.test.lab}, "
+    console.print(_peaks_table(result["S"], f"test peaks — {ts.attrs['record']} "
+                                            f"(PGA {ts.attrs['pga_g']:.3g} g), lab {cfg.test.lab}, "
                                             f"coupling {cfg.test.coupling} "
                                             f"(spectral radius {ts.attrs['spectral_radius']:.5f})"))
     if comparison:

@@ -124,7 +124,8 @@ def _run_attrs(model: SystemModel, exc: Excitation, kind: str) -> dict[str, obje
         "soil_order": order,
         "record": exc.record.name,
         "record_source": exc.record.source,
-        "pga_g": float(exc.record.pga / G),
+        "pga_g": float(exc.record.pga / G),  # of the input as run (after any trimming)
+        "record_processing": "; ".join(exc.record.processing),
         "dt": float(exc.dt),
     }
     if soil is not None:
