@@ -107,9 +107,12 @@ def test_test_command_and_compare(tmp_path: Path):
     assert abs(s1["error_pct"]) < 1.0
     assert "loop timing" in result.output and "peak error" in result.output
 
-    sim = tmp_path / "sim.nc"
+    sim, mat = tmp_path / "sim.nc", tmp_path / "sim.mat"
     assert runner.invoke(app, ["simulate", str(config), "--duration", "2",
-                               "--out", str(sim)]).exit_code == 0
+                               "--out", str(sim), "--mat", str(mat)]).exit_code == 0
+    from scipy.io import loadmat
+
+    assert loadmat(mat)["S1_displacement"].shape == (2 * 1024 + 1, 4)
     cmp_json = tmp_path / "cmp.json"
     result = runner.invoke(app, ["compare", str(out), str(sim), "--summary", str(cmp_json)])
     assert result.exit_code == 0, result.output

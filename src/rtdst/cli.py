@@ -162,12 +162,13 @@ def simulate(
     pga: Annotated[float | None, typer.Option(help="Target PGA in g.")] = None,
     out: Annotated[Path | None, typer.Option(help="NetCDF file of every history.")] = None,
     summary: Annotated[Path | None, typer.Option(help="JSON file of the peaks.")] = None,
+    mat: Annotated[Path | None, typer.Option(help="MATLAB .mat file of every history.")] = None,
     full_order: Annotated[bool, typer.Option(help="Do not reduce the soil (reference).")] = False,
     dt: Annotated[str | None, typer.Option(help="Analysis step, e.g. 1/1024.")] = None,
     duration: Annotated[float | None, typer.Option(help="Seconds of record to use.")] = None,
 ) -> None:
     """Monolithic numerical simulation of the coupled system (paper §4.2)."""
-    from rtdst.results import peaks, save, write_summary
+    from rtdst.results import export_mat, peaks, save, write_summary
     from rtdst.workflow import build
     from rtdst.workflow import simulate as run_simulation
 
@@ -196,6 +197,9 @@ def simulate(
     if out is not None:
         save(ds, out)
         console.print(f"wrote {out}")
+    if mat is not None:
+        export_mat(ds, mat)
+        console.print(f"wrote {mat}")
     if summary is not None:
         write_summary(result, summary)
         console.print(f"wrote {summary}")
@@ -239,13 +243,14 @@ def run_test_command(
                                                 "as fast as it goes).")] = True,
     out: Annotated[Path | None, typer.Option(help="NetCDF file of every history.")] = None,
     summary: Annotated[Path | None, typer.Option(help="JSON summary.")] = None,
+    mat: Annotated[Path | None, typer.Option(help="MATLAB .mat file of every history.")] = None,
     duration: Annotated[float | None, typer.Option(help="Seconds of record to use.")] = None,
     rt_priority: Annotated[int | None, typer.Option(help="SCHED_FIFO priority (Linux, "
                                                          "root) for the loop.")] = None,
 ) -> None:
     """The real-time test (paper §3.4) against the lab, compared with the simulation."""
     from rtdst.realtime.partitioned import LoopUnstable
-    from rtdst.results import compare, peaks, save, write_summary
+    from rtdst.results import compare, export_mat, peaks, save, write_summary
     from rtdst.workflow import build, excitation_for, run_test
     from rtdst.workflow import simulate as run_simulation
 
@@ -274,6 +279,9 @@ def run_test_command(
     if out is not None:
         save(ts, out)
         console.print(f"wrote {out}")
+    if mat is not None:
+        export_mat(ts, mat)
+        console.print(f"wrote {mat}")
     result = {"S": peaks(ts)}
     comparison = compare(ts, sim) if ts.sizes["time"] > 1 else {}
     timing = json.loads(ts.attrs["timing"])
