@@ -541,8 +541,13 @@ class PartitionedTest:
         order = max(1, compensation_order)
         window = max(order + 1, round(compensation_window / dt))
         self.extrapolator = PolynomialExtrapolator(order, dt, n_samples=window)
+        # adapt only while the table is driven hard enough for the fit to mean something:
+        # a mean jerk² above 5 % of the record's own (a quiet tail lets τ wander otherwise)
+        jerk = np.diff(excitation.platform[:, int(par[_PHYS])]) / dt
+        gate = 0.05 * float(np.mean(jerk**2)) if jerk.size else 0.0
         self.estimator = AdaptiveDelayEstimator(dt, initial_delay=delay_estimate,
-                                                max_delay=max(0.1, 2 * delay_estimate))
+                                                max_delay=max(0.1, 2 * delay_estimate),
+                                                min_excitation=max(gate, 1e-6))
         self._arrays.update(fit=self.extrapolator.fit, hist=self.extrapolator.hist,
                             est_par=self.estimator.par, est_state=self.estimator.state,
                             cbuf=self.estimator.cbuf, abuf=self.estimator.abuf,
