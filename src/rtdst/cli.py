@@ -89,7 +89,7 @@ def init(
     path: Annotated[Path, typer.Argument(help="File to write, e.g. paper.toml")],
     force: Annotated[bool, typer.Option(help="Overwrite an existing file.")] = False,
 ) -> None:
-    """Write the paper's system (DESIGN §3) as a commented TOML file to edit."""
+    """Write the paper's system, with this project's defaults, as a commented TOML file."""
     if path.exists() and not force:
         _fail(f"{path} exists; pass --force to overwrite it")
     path.write_text(paper_template(), encoding="utf-8")

@@ -141,7 +141,7 @@ def _system(content: ReportContent) -> str:
         ["building", "platform", "role", "storeys", "mass (kg)", "K1 (MN/m, bottom up)",
          "T1 fixed base (s)", "κ (m)", "yield (kN)", "α", "ζ"], rows, (0, 1, 2)))
     parts.append('<p class="note">κ = Σ m<sub>i</sub> h<sub>i</sub> / Σ m<sub>i</sub>: the '
-                 "height of the uniform rocking inertia in the table command (DESIGN §2.7; "
+                 "height of the uniform rocking inertia in the table command (docs/design.md; "
                  "the paper's equivalence coefficient 1.6 for S1).</p>\n")
     red = content.reduced
     if red is not None:
