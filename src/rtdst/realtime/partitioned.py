@@ -47,10 +47,14 @@ from rtdst.realtime.compensation import (
     extrapolate_push,
 )
 from rtdst.realtime.soil_step import SoilStateSpace
-from rtdst.solvers.kernels import newton_buildings, solve_dense
+from rtdst.solvers.kernels import (
+    add_storey_tangent,
+    newton_buildings,
+    solve_dense,
+    storey_forces,
+)
 from rtdst.solvers.monolithic import newmark_coefficients
 from rtdst.substructures.building import ShearBuilding
-from rtdst.substructures.hysteresis import bilinear_storeys, floor_forces
 
 Coupling = Literal["paper", "stabilised"]
 
@@ -211,14 +215,8 @@ def _implicit_buildings_and_soil(k, par, ug, u_now, uknown, ypre, e_out, npl, kg
         yacc[r] = ypre[ny + r]
     iters = 0
     while True:
-        for j in range(balpha.size):
-            s0, s1 = bstart[j], bstart[j + 1]
-            drift[s0] = u[s0]
-            for i in range(s0 + 1, s1):
-                drift[i] = u[i] - u[i - 1]
-            bilinear_storeys(drift[s0:s1], bk1[s0:s1], bfy[s0:s1], balpha[j], plastic[s0:s1],
-                             shear[s0:s1], tangent[s0:s1], ptrial[s0:s1])
-            floor_forces(shear[s0:s1], fint[s0:s1])
+        storey_forces(u, bstart, bk1, bfy, balpha, plastic, drift, shear, tangent, ptrial,
+                      fint)
         for i in range(nb):
             qdd[i] = a0 * (u[i] - ub[i]) - a2 * vb[i] - a3 * ab[i]
             qd[i] = a1 * (u[i] - ub[i]) - vb[i]
@@ -263,13 +261,7 @@ def _implicit_buildings_and_soil(k, par, ug, u_now, uknown, ypre, e_out, npl, kg
             for j in range(nb):
                 jac[i, j] = a1 * bc[i, j]
             jac[i, i] += a0 * bm[i]
-        for j in range(balpha.size):
-            for i in range(bstart[j], bstart[j + 1]):
-                jac[i, i] += tangent[i]
-                if i + 1 < bstart[j + 1]:
-                    jac[i, i] += tangent[i + 1]
-                    jac[i, i + 1] -= tangent[i + 1]
-                    jac[i + 1, i] -= tangent[i + 1]
+        add_storey_tangent(jac, tangent, bstart)
         for r in range(ny):
             jac[nb + r, nb + r] = 1.0
         for i in range(nb):

@@ -69,6 +69,36 @@ def solve_dense(a: np.ndarray, b: np.ndarray) -> None:
 
 
 @njit(cache=True, nogil=True)
+def storey_forces(u: np.ndarray, bstart: np.ndarray, bk1: np.ndarray, bfy: np.ndarray,
+                  balpha: np.ndarray, plastic: np.ndarray, drift: np.ndarray,
+                  shear: np.ndarray, tangent: np.ndarray, ptrial: np.ndarray,
+                  fint: np.ndarray) -> None:
+    """Drifts, storey shears, tangents, trial plastic drifts and floor restoring forces of
+    every building at floor displacements ``u`` (buildings stacked, ``bstart`` offsets)."""
+    for j in range(balpha.size):
+        s0 = bstart[j]
+        s1 = bstart[j + 1]
+        drift[s0] = u[s0]
+        for i in range(s0 + 1, s1):
+            drift[i] = u[i] - u[i - 1]
+        bilinear_storeys(drift[s0:s1], bk1[s0:s1], bfy[s0:s1], balpha[j], plastic[s0:s1],
+                         shear[s0:s1], tangent[s0:s1], ptrial[s0:s1])
+        floor_forces(shear[s0:s1], fint[s0:s1])
+
+
+@njit(cache=True, nogil=True)
+def add_storey_tangent(kmat: np.ndarray, tangent: np.ndarray, bstart: np.ndarray) -> None:
+    """Add the tridiagonal shear-building tangent of every building to ``kmat``."""
+    for j in range(bstart.size - 1):
+        for i in range(bstart[j], bstart[j + 1]):
+            kmat[i, i] += tangent[i]
+            if i + 1 < bstart[j + 1]:
+                kmat[i, i] += tangent[i + 1]
+                kmat[i, i + 1] -= tangent[i + 1]
+                kmat[i + 1, i] -= tangent[i + 1]
+
+
+@njit(cache=True, nogil=True)
 def newton_buildings(soil_rhs: np.ndarray, ug: np.ndarray, dt: float, a0: float, a1: float,
                      a2: float, a3: float, tol: float, max_iter: int,
                      bm: np.ndarray, bk1: np.ndarray, bfy: np.ndarray, balpha: np.ndarray,
@@ -82,7 +112,6 @@ def newton_buildings(soil_rhs: np.ndarray, ug: np.ndarray, dt: float, a0: float,
     state ``ub, vb, ab, plastic`` is committed and ``work[2]``/``work[3]`` hold drift/shear.
     """
     nb = ub.size
-    nbld = balpha.size
     u = work[0]
     rhs = work[1]
     drift = work[2]
@@ -102,15 +131,8 @@ def newton_buildings(soil_rhs: np.ndarray, ug: np.ndarray, dt: float, a0: float,
         rhs[i] += s
     iterations = 0
     while True:
-        for j in range(nbld):
-            s0 = bstart[j]
-            s1 = bstart[j + 1]
-            drift[s0] = u[s0]
-            for i in range(s0 + 1, s1):
-                drift[i] = u[i] - u[i - 1]
-            bilinear_storeys(drift[s0:s1], bk1[s0:s1], bfy[s0:s1], balpha[j], plastic[s0:s1],
-                             shear[s0:s1], tangent[s0:s1], ptrial[s0:s1])
-            floor_forces(shear[s0:s1], fint[s0:s1])
+        storey_forces(u, bstart, bk1, bfy, balpha, plastic, drift, shear, tangent, ptrial,
+                      fint)
         rnorm = 0.0
         scale = 0.0
         finite = True
@@ -132,13 +154,7 @@ def newton_buildings(soil_rhs: np.ndarray, ug: np.ndarray, dt: float, a0: float,
             for k in range(nb):
                 kmat[i, k] = slin[i, k]
             du[i] = res[i]
-        for j in range(nbld):
-            for i in range(bstart[j], bstart[j + 1]):
-                kmat[i, i] += tangent[i]
-                if i + 1 < bstart[j + 1]:
-                    kmat[i, i] += tangent[i + 1]
-                    kmat[i, i + 1] -= tangent[i + 1]
-                    kmat[i + 1, i] -= tangent[i + 1]
+        add_storey_tangent(kmat, tangent, bstart)
         solve_dense(kmat, du)
         for i in range(nb):
             u[i] += du[i]
