@@ -84,6 +84,18 @@ def ramp_values(start: float, n: int, shape: str = "cosine") -> np.ndarray:
     return out
 
 
+def prefaulted(*shape: int) -> np.ndarray:
+    """``np.zeros(shape)`` with every page touched now, not on first write in the loop.
+
+    ``np.zeros`` maps its pages lazily; the first write to each then faults inside a step —
+    with transparent huge pages that is a 2 MB zeroing (or a compaction), long enough for an
+    overrun. Arrays the loop writes are made with this before the clock starts.
+    """
+    out = np.empty(shape)
+    out.fill(0.0)
+    return out
+
+
 def timing_stats(values_us: np.ndarray) -> dict[str, float]:
     """``{median, p99, p999, max}`` of a timing array (µs); NaNs when empty."""
     v = np.asarray(values_us, float)
@@ -172,8 +184,8 @@ def run_realtime(step_fn: Callable[[int], object], n_steps: int, rate_hz: float,
     period_ns = 1e9 / rate_hz
     limit_ns = policy.threshold_periods * period_ns
     spin_ns = int(spin_us * 1e3)
-    compute = np.zeros(n_steps)
-    late = np.zeros(n_steps)
+    compute = prefaulted(n_steps)
+    late = prefaulted(n_steps)
     if warmup is not None:
         warmup()
     notes: list[str] = []

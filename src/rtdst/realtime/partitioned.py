@@ -46,6 +46,7 @@ from rtdst.realtime.compensation import (
     adaptive_delay_update,
     extrapolate_push,
 )
+from rtdst.realtime.executive import prefaulted
 from rtdst.realtime.soil_step import SoilStateSpace
 from rtdst.solvers.kernels import (
     add_storey_tangent,
@@ -503,7 +504,7 @@ class PartitionedTest:
         self.cols = Columns(len(names), self.physical.n, nb)
         steps = excitation.time.size
         self.n_steps = steps
-        self.rec = np.zeros((steps, self.cols.total))
+        self.rec = prefaulted(steps, self.cols.total)
         bstart = np.concatenate([[0], np.cumsum([b.n for b in nb_list])]).astype(np.int64)
         bm = np.concatenate([b.masses for b in nb_list]) if nb else np.zeros(0)
         bc = np.zeros((nb, nb))
@@ -572,7 +573,7 @@ class PartitionedTest:
         self.lab.warmup()
         self.lab.open(self.setup)
         if hasattr(self.lab, "storey_shear"):
-            self.lab_shear = np.zeros((self.n_steps, self.physical.n))
+            self.lab_shear = prefaulted(self.n_steps, self.physical.n)
         first = float(a["ug"][0, int(self.par[_PHYS])])
         a["cmd"][:] = (first, first, 0.0)
         self.rec[0, _DESIRED] = first
