@@ -220,3 +220,13 @@ def test_loop_kernel_does_not_allocate(coupling: str):
         assert drive(test._kernel, n, meas, test._args) == 0
         counts.append(rtsys.get_allocation_stats().alloc - before)
     assert counts[0] == counts[1]
+
+
+def test_the_paper_system_completes_the_whole_record():
+    """The paper's 3-D system, default virtual lab, the whole El Centro record (31.2 s at
+    1024 Hz): every step converges, including the quiet tail where the responses are at
+    round-off level (a relative-only Newton test once failed there at t = 29.65 s)."""
+    model = build(paper_config())
+    ts = run_test(model)
+    assert ts.attrs["stopped_because"] == "completed"
+    assert ts.sizes["time"] == 31929

@@ -215,6 +215,7 @@ def _implicit_buildings_and_soil(k, par, ug, u_now, uknown, ypre, e_out, npl, kg
     for r in range(ny):
         yacc[r] = ypre[ny + r]
     iters = 0
+    step_small = False
     while True:
         storey_forces(u, bstart, bk1, bfy, balpha, plastic, drift, shear, tangent, ptrial,
                       fint)
@@ -242,15 +243,20 @@ def _implicit_buildings_and_soil(k, par, ug, u_now, uknown, ypre, e_out, npl, kg
         yscale = 0.0
         for r in range(ny):
             val = ypre[ny + r]
+            size = abs(val)  # the terms' own magnitude: the residual's round-off floor
             for j in range(n_in):
-                val += e_out[ny + r, j] * u_now[j]
+                term = e_out[ny + r, j] * u_now[j]
+                val += term
+                size += abs(term)
             res = yacc[r] - val
             zvec[nb + r] = -res
             ymax = max(ymax, abs(res))
-            yscale = max(yscale, abs(val), abs(yacc[r]))
+            yscale = max(yscale, size, abs(yacc[r]))
         if not (np.isfinite(rmax) and np.isfinite(ymax)):
             return iters, 2
         if rmax <= tol * scale and ymax <= tol * yscale:
+            break
+        if iters > 0 and step_small:  # the last update was at rounding level
             break
         if iters >= maxit:
             return iters, 1
@@ -277,10 +283,20 @@ def _implicit_buildings_and_soil(k, par, ug, u_now, uknown, ypre, e_out, npl, kg
                 jac[nb + r, nb + 2 * p] -= m * (e0 + e1 * h)
                 jac[nb + r, nb + 2 * p + 1] -= m * h * (e0 + e1 * h)
         solve_dense(jac, zvec)
+        dmax = 0.0
+        zmax = 0.0
         for i in range(nb):
             u[i] += zvec[i]
+            dmax = max(dmax, abs(zvec[i]))
+            zmax = max(zmax, abs(u[i]))
+        step_small = dmax <= 1e-13 * zmax
+        dmax = 0.0
+        zmax = 0.0
         for r in range(ny):
             yacc[r] += zvec[nb + r]
+            dmax = max(dmax, abs(zvec[nb + r]))
+            zmax = max(zmax, abs(yacc[r]))
+        step_small = step_small and dmax <= 1e-13 * zmax
         iters += 1
     for i in range(nb):
         ub[i] = u[i]
