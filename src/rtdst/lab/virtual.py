@@ -58,7 +58,7 @@ from numba import njit, uint64
 
 from rtdst.lab.base import Lab, LabError, LabSetup, Measurement, first_nonfinite, limit_check
 from rtdst.realtime.soil_step import discretize
-from rtdst.substructures.hysteresis import bilinear_storeys, floor_forces
+from rtdst.solvers.kernels import add_storey_tangent, storey_forces
 
 TABLE_MASS_PAPER = 60e3 / 9.81  # kg, paper §3.4 "platform weight 60 kN"
 
@@ -274,8 +274,8 @@ def _cholesky_solve(a, b, x) -> bool:
 
 
 # par slots
-_DT, _ND, _OFF, _NOISE, _LSB, _TOL, _MAXIT, _ALPHA, _KTAB = range(9)
-_NPAR = 10
+_DT, _ND, _OFF, _NOISE, _LSB, _TOL, _MAXIT, _KTAB = range(8)
+_NPAR = 8
 # sc (scalar state) slots
 _HEAD, _UPREV, _AT, _VT, _XT, _STARTED, _ITER, _AS, _ROCK = range(9)
 _NSC = 9
@@ -286,8 +286,8 @@ _NW = 10
 
 
 @njit(cache=True, nogil=True)
-def virtual_lab_step(par, dbuf, fphi, fg, fc, load, hload, mbig, cbig, k1, fy, sst, fx, sc,
-                     wmat, wvec, rng, meas, truth, cmd) -> int:
+def virtual_lab_step(par, dbuf, fphi, fg, fc, load, hload, mbig, cbig, k1, fy, bstart, balpha,
+                     sst, fx, sc, wmat, wvec, rng, meas, truth, cmd) -> int:
     """One step of the virtual lab for command ``cmd``; fills ``truth`` and ``meas``.
 
     DOFs ``x = [e, q]`` with CSI (``e`` the table's tracking error, ``a_t = a_s − ë``) or
@@ -369,16 +369,12 @@ def virtual_lab_step(par, dbuf, fphi, fg, fc, load, hload, mbig, cbig, k1, fy, s
         c3 = 4.0 / dt
         tol = par[_TOL]
         maxit = int(par[_MAXIT])
-        alpha = par[_ALPHA]
         for i in range(n1):
             xn[i] = x[i] + dt * v[i] + 0.5 * dt * dt * acc[i]
         converged = False
         while True:
-            drift[0] = xn[off]
-            for i in range(1, n):
-                drift[i] = xn[off + i] - xn[off + i - 1]
-            bilinear_storeys(drift, k1, fy, alpha, plastic, shear, tangent, ptrial)
-            floor_forces(shear, force[off:])
+            storey_forces(xn[off:], bstart, k1, fy, balpha, plastic, drift, shear, tangent,
+                          ptrial, force[off:])
             if off:
                 force[0] = ktab * xn[0]
             for i in range(n1):
@@ -408,13 +404,7 @@ def virtual_lab_step(par, dbuf, fphi, fg, fc, load, hload, mbig, cbig, k1, fy, s
                     wmat[i, j] = c1 * mbig[i, j] + c2 * cbig[i, j]
             if off:
                 wmat[0, 0] += ktab
-            for i in range(n):
-                ii = off + i
-                wmat[ii, ii] += tangent[i]
-                if i + 1 < n:
-                    wmat[ii, ii] += tangent[i + 1]
-                    wmat[ii, ii + 1] -= tangent[i + 1]
-                    wmat[ii + 1, ii] -= tangent[i + 1]
+            add_storey_tangent(wmat[off:, off:], tangent, bstart)
             if not _cholesky_solve(wmat, resid, dq):
                 return -2
             dmax = 0.0
@@ -425,10 +415,8 @@ def virtual_lab_step(par, dbuf, fphi, fg, fc, load, hload, mbig, cbig, k1, fy, s
                 qmax = max(qmax, abs(xn[i]))
             iters += 1
             if dmax <= 1e-13 * qmax:  # converged to rounding: the residual is noise now
-                drift[0] = xn[off]
-                for i in range(1, n):
-                    drift[i] = xn[off + i] - xn[off + i - 1]
-                bilinear_storeys(drift, k1, fy, alpha, plastic, shear, tangent, ptrial)
+                storey_forces(xn[off:], bstart, k1, fy, balpha, plastic, drift, shear, tangent,
+                              ptrial, force[off:])
                 for i in range(n1):
                     an[i] = c1 * (xn[i] - x[i]) - c3 * v[i] - acc[i]
                     vn[i] = c2 * (xn[i] - x[i]) - v[i]
@@ -492,6 +480,8 @@ class _Buffers:
     cbig: np.ndarray
     k1: np.ndarray
     fy: np.ndarray
+    bstart: np.ndarray
+    balpha: np.ndarray
     sst: np.ndarray
     fx: np.ndarray
     sc: np.ndarray
@@ -610,7 +600,6 @@ class VirtualLab(Lab):
         par[_LSB] = tb.lsb
         par[_TOL] = self.tolerance
         par[_MAXIT] = self.max_iterations
-        par[_ALPHA] = sp.alpha
         par[_KTAB] = ktab
         buf = _Buffers(
             par=par,
@@ -619,6 +608,7 @@ class VirtualLab(Lab):
             load=load, hload=hload, mbig=np.ascontiguousarray(mbig),
             cbig=np.ascontiguousarray(cbig),
             k1=sp.k1.copy(), fy=sp.fy.copy(),
+            bstart=np.array([0, n], dtype=np.int64), balpha=np.array([sp.alpha]),
             sst=np.zeros((5, n1)), fx=np.zeros(fphi.shape[0]), sc=np.zeros(_NSC),
             wmat=np.zeros((n1, n1)), wvec=np.zeros((_NW, n1)),
             rng=np.array([(int(tb.seed) * 0x9E3779B97F4A7C15 + 0x632BE59BD9B4E019)
@@ -627,9 +617,8 @@ class VirtualLab(Lab):
         )
         buf.sc[_HEAD] = -1.0
         buf.args = (buf.par, buf.dbuf, buf.fphi, buf.fg, buf.fc, buf.load, buf.hload,
-                    buf.mbig, buf.cbig,
-                    buf.k1, buf.fy, buf.sst, buf.fx, buf.sc, buf.wmat, buf.wvec, buf.rng,
-                    buf.meas, buf.truth)
+                    buf.mbig, buf.cbig, buf.k1, buf.fy, buf.bstart, buf.balpha, buf.sst,
+                    buf.fx, buf.sc, buf.wmat, buf.wvec, buf.rng, buf.meas, buf.truth)
         return buf
 
     def _command(self, step: int, table_acceleration: float) -> None:
