@@ -58,7 +58,7 @@ from numba import njit, uint64
 
 from rtdst.lab.base import Lab, LabError, LabSetup, Measurement, first_nonfinite, limit_check
 from rtdst.realtime.soil_step import discretize
-from rtdst.solvers.kernels import add_storey_tangent, storey_forces
+from rtdst.solvers.kernels import add_storey_tangent, add_update, storey_forces
 
 TABLE_MASS_PAPER = 60e3 / 9.81  # kg, paper §3.4 "platform weight 60 kN"
 
@@ -407,14 +407,9 @@ def virtual_lab_step(par, dbuf, fphi, fg, fc, load, hload, mbig, cbig, k1, fy, b
             add_storey_tangent(wmat[off:, off:], tangent, bstart)
             if not _cholesky_solve(wmat, resid, dq):
                 return -2
-            dmax = 0.0
-            qmax = 0.0
-            for i in range(n1):
-                xn[i] += dq[i]
-                dmax = max(dmax, abs(dq[i]))
-                qmax = max(qmax, abs(xn[i]))
+            small = add_update(xn, dq, 0)
             iters += 1
-            if dmax <= 1e-13 * qmax:  # converged to rounding: the residual is noise now
+            if small:  # converged to rounding: the residual is noise now
                 storey_forces(xn[off:], bstart, k1, fy, balpha, plastic, drift, shear, tangent,
                               ptrial, force[off:])
                 for i in range(n1):

@@ -50,6 +50,7 @@ from rtdst.realtime.executive import prefaulted
 from rtdst.realtime.soil_step import SoilStateSpace
 from rtdst.solvers.kernels import (
     add_storey_tangent,
+    add_update,
     newton_buildings,
     solve_dense,
     storey_forces,
@@ -283,20 +284,8 @@ def _implicit_buildings_and_soil(k, par, ug, u_now, uknown, ypre, e_out, npl, kg
                 jac[nb + r, nb + 2 * p] -= m * (e0 + e1 * h)
                 jac[nb + r, nb + 2 * p + 1] -= m * h * (e0 + e1 * h)
         solve_dense(jac, zvec)
-        dmax = 0.0
-        zmax = 0.0
-        for i in range(nb):
-            u[i] += zvec[i]
-            dmax = max(dmax, abs(zvec[i]))
-            zmax = max(zmax, abs(u[i]))
-        step_small = dmax <= 1e-13 * zmax
-        dmax = 0.0
-        zmax = 0.0
-        for r in range(ny):
-            yacc[r] += zvec[nb + r]
-            dmax = max(dmax, abs(zvec[nb + r]))
-            zmax = max(zmax, abs(yacc[r]))
-        step_small = step_small and dmax <= 1e-13 * zmax
+        small_u = add_update(u, zvec, 0)
+        step_small = add_update(yacc, zvec, nb) and small_u
         iters += 1
     for i in range(nb):
         ub[i] = u[i]

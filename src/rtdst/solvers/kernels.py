@@ -87,6 +87,20 @@ def storey_forces(u: np.ndarray, bstart: np.ndarray, bk1: np.ndarray, bfy: np.nd
 
 
 @njit(cache=True, nogil=True)
+def add_update(x: np.ndarray, dx: np.ndarray, start: int) -> bool:
+    """``x += dx[start:start + x.size]``; True when the update is at rounding level
+    (``max|dx| ≤ 1e-13 max|x|``), i.e. a Newton iteration can go no further."""
+    dmax = 0.0
+    xmax = 0.0
+    for i in range(x.size):
+        d = dx[start + i]
+        x[i] += d
+        dmax = max(dmax, abs(d))
+        xmax = max(xmax, abs(x[i]))
+    return dmax <= 1e-13 * xmax
+
+
+@njit(cache=True, nogil=True)
 def add_storey_tangent(kmat: np.ndarray, tangent: np.ndarray, bstart: np.ndarray) -> None:
     """Add the tridiagonal shear-building tangent of every building to ``kmat``."""
     for j in range(bstart.size - 1):
