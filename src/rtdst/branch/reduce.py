@@ -492,6 +492,8 @@ class _Krylov:
         """Extend the space by blocks until ``k`` more vectors are in it (or it is exhausted)."""
         factor = self.factorised()
         target = min(self._V.shape[1] + max(k - self.lam.size, 1), self.max_size)
+        if self._V.shape[1] >= self.max_size:
+            self._full = True
         if self._next is None and self._V.shape[1] == 0:
             self._next, _ = self._normalise(self._unit(factor.solve(self.start))[0])
         while self._V.shape[1] < target and not (self._full or self._invariant):
@@ -614,113 +616,177 @@ def rayleigh_coefficients(zeta: float, f1: float, f2: float) -> tuple[float, flo
 class _Pool:
     """Candidate modes of one mirror subspace (or of the whole model) and the platform loads.
 
-    ``g0 = diag(F_cᵀ K_c⁻¹ F_c)`` is this subspace's part of the static flexibility
-    ``diag(T K⁻¹ Tᵀ)`` and ``h = diag(ψ_cᵀ M_c ψ_c)``, ``ψ_c = K_c⁻¹ F_c``, its second moment
-    ``Σ t_i² / ω_i⁴`` over *all* its modes; both are exact, from one solve.
+    Per platform DOF, the moments ``m_k = Σ t_i² / ω_i^(2k+2)`` (``t_i = T φ_i``) over *all*
+    modes of this subspace, exact from two solves: ``m0 = diag(F_cᵀ K_c⁻¹ F_c)`` (its part of
+    the static flexibility ``diag(T K⁻¹ Tᵀ)``), ``m1 = diag(ψ_cᵀ M_c ψ_c)`` and ``m2 =
+    diag(ψ_cᵀ M_c K_c⁻¹ M_c ψ_c)``, ``ψ_c = K_c⁻¹ F_c``. ``mr`` is ``M r_x`` (participation
+    subspace only): a discarded mode it excites is in the static basis too (design §13.1).
     """
 
     character: tuple[float, ...]
-    eig: _Eigen
+    eig: _Eigen | _Krylov
     q: sp.csc_array | None
     loads: np.ndarray
-    g0: np.ndarray
-    h: np.ndarray
+    moments: np.ndarray             # (3, s): m0, m1, m2
     keep: np.ndarray
+    mr: np.ndarray | None = None
     _t2: np.ndarray | None = None
+    _excited: np.ndarray | None = None
 
     @classmethod
-    def of(cls, character: tuple[float, ...], eig: _Eigen, q: sp.csc_array | None,
-           F: np.ndarray, keep: np.ndarray | None = None) -> _Pool:
+    def of(cls, character: tuple[float, ...], eig: _Eigen | _Krylov, q: sp.csc_array | None,
+           F: np.ndarray, keep: np.ndarray | None = None,
+           mr: np.ndarray | None = None) -> _Pool:
         loads = F if q is None else np.asarray(q.T @ F)
-        psi = eig.factorised().solve(loads)
-        g0 = np.einsum("ij,ij->j", loads, psi)
-        h = np.einsum("ij,ij->j", psi, eig.M @ psi)
+        solve = eig.factorised().solve
+        psi = solve(loads)
+        m_psi = eig.M @ psi
+        moments = np.stack([np.einsum("ij,ij->j", loads, psi),
+                            np.einsum("ij,ij->j", psi, m_psi),
+                            np.einsum("ij,ij->j", m_psi, solve(m_psi))])
         keep = np.zeros(eig.lam.size, dtype=bool) if keep is None else keep
-        return cls(character, eig, q, loads, g0, h, keep)
+        return cls(character, eig, q, loads, moments, keep, mr)
+
+    @property
+    def g0(self) -> np.ndarray:
+        return self.moments[0]
 
     def grow(self, k: int) -> None:
         """More candidates; the kept ones stay kept (matched by their eigenvalues)."""
         kept = self.eig.lam[self.keep]
         self.eig.grow(k)
-        self._t2 = None
+        self._t2 = self._excited = None
         self.keep = np.zeros(self.eig.lam.size, dtype=bool)
         if kept.size:
             self.keep[np.abs(self.eig.lam[:, None] - kept[None, :]).argmin(axis=0)] = True
 
-    def terms(self, wb2: float) -> tuple[np.ndarray, np.ndarray]:
-        """Bound terms at ``ω_b² = wb2``: per discarded candidate (``s × n``, 0 where kept)
-        and for the modes above the candidates (``s``)."""
-        lam = self.eig.lam
+    def weights(self) -> tuple[np.ndarray, np.ndarray]:
+        """``t_i²`` (``s × k``) of every candidate, and which candidates the static loads
+        excite (platform flexibility or x-participation not negligible)."""
         if self._t2 is None:
+            lam = np.maximum(self.eig.lam, np.finfo(float).tiny)
             self._t2 = self.eig.dual(self.loads) ** 2
-        t2 = self._t2
-        negligible = t2 <= 1e-12 * self.g0[:, None] * np.maximum(lam, 1e-300)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            term = np.where(lam > wb2, t2 * wb2 / (lam * (lam - wb2)), np.inf)
-        term[negligible | self.keep[None, :]] = 0.0
-        top = self.eig.top
-        if not np.isfinite(top):                        # every mode of the subspace known
-            return term, np.zeros(self.g0.size)
-        rest = np.maximum(self.h - np.sum(t2 / lam**2, axis=1), 0.0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            unknown = np.where(top > wb2, wb2 * rest / (1.0 - wb2 / top), np.inf)
-        return term, np.where(rest > 1e-12 * self.h, unknown, 0.0)
+            excited = np.any(self._t2 > 1e-12 * self.g0[:, None] * lam, axis=0)
+            if self.mr is not None and self.mr.any():
+                gamma2 = self.eig.dual(self.mr)[0] ** 2
+                excited |= gamma2 > 1e-12 * float(self.mr @ self.eig.factorised().solve(
+                    self.mr)) * lam
+            self._excited = excited
+        return self._t2, self._excited
 
 
-def _bound(pools: Sequence[_Pool], wb2: float) -> tuple[np.ndarray, list]:
-    """Bound on ``|G(ω) − G_r(ω)| / G(0)`` at each platform DOF for ``ω² ≤ wb2``, and its terms.
 
-    ``G(ω) = Σ t_i² / (ω_i² − ω²)`` is the undamped dynamic flexibility of the platform DOF
-    (``t_i = T φ_i``), ``G_r`` that of the kept modes plus the exact static residual (mode
-    acceleration); the difference ``Σ_discarded t_i² ω² / (ω_i² (ω_i² − ω²))`` is bounded per
-    discarded candidate and, above the candidates, through the exact second moment ``h``
-    (design §13.1). ``inf`` if a discarded mode carrying flexibility lies inside the band.
+def _ritz_bound(m: np.ndarray, a: np.ndarray | float, wb2: float,
+                g0: np.ndarray) -> np.ndarray:
+    """Bound on ``|G(ω) − G_r(ω)| / G(0)`` for ``ω² ≤ wb2`` of a Ritz basis holding the kept
+    modes and the static vectors ``K⁻¹ Tᵀ`` (design §13.1).
+
+    ``m`` (``3 × s`` or ``… × 3 × s``) are the discarded modes' moments ``m_k = Σ t_i² x_i^k
+    / ω_i²``, ``x_i = 1/ω_i²``, ``a`` the lowest discarded eigenvalue the static loads excite.
+    The static vector's Galerkin model of one platform DOF is exact in ``m0`` and ``m1``: it
+    is ``m0 / (1 − ω² x̄)`` with ``x̄ = m1/m0``, and the exact residual ``Σ w_i / (1 − ω² x_i)``
+    (``w_i = t_i²/ω_i²``) differs from it by ``ω⁴ Σ w_i (x_i − x̄)² / ((1 − ω² x_i)(1 − ω² x̄)²)
+    ≤ ω⁴ (m2 − m1²/m0) / ((1 − ω²/a)(1 − ω² x̄)²)``. The whole basis, a larger subspace, does
+    at least as well (Galerkin on ``K − ω² M``, positive definite on the discarded modes for
+    ``ω² < a``). ``inf`` when ``a ≤ wb2``.
     """
-    parts = [pool.terms(wb2) for pool in pools]
-    g0 = sum(pool.g0 for pool in pools)
-    return sum(term.sum(axis=1) + unknown for term, unknown in parts) / g0, parts
+    m0, m1, m2 = m[..., 0, :], m[..., 1, :], m[..., 2, :]
+    a = np.asarray(a, dtype=float)[..., None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        live = m0 > 1e-12 * g0
+        xbar = np.where(live, m1 / m0, 0.0)
+        var = np.where(live, np.maximum(m2 - m1 * xbar, 0.0), 0.0)
+        value = wb2**2 * var / ((1.0 - wb2 / a) * (1.0 - wb2 * xbar) ** 2) / g0
+    return np.where(a > wb2, np.where(live, value, 0.0), np.inf)
+
+
+class _PlatformBound:
+    """The bound of :func:`_ritz_bound` for the pools' current choice, and what keeping one
+    more discarded candidate would make of it (vectorised over the candidates)."""
+
+    def __init__(self, pools: Sequence[_Pool], wb2: float):
+        self.wb2 = wb2
+        self.g0 = sum(p.g0 for p in pools)
+        moments = sum(p.moments for p in pools)
+        lam, terms, where = [], [], []
+        tops = []
+        for c, p in enumerate(pools):
+            t2, excited = p.weights()
+            lam_c = np.maximum(p.eig.lam, np.finfo(float).tiny)
+            x = 1.0 / lam_c
+            term = np.stack([t2 * x, t2 * x**2, t2 * x**3], axis=1)      # (s, 3, k)
+            moments = moments - term[:, :, p.keep].sum(axis=2).T
+            free = np.flatnonzero(~p.keep & excited)
+            lam.append(lam_c[free])
+            terms.append(term[:, :, free])
+            where += [(c, int(i)) for i in free]
+            tops.append(p.eig.top)
+        self.moments = moments
+        self.lam = np.concatenate(lam)
+        self.terms = np.concatenate(terms, axis=2).transpose(2, 1, 0)       # (n, 3, s)
+        self.where = where
+        self.tops = np.asarray(tops)
+        top = float(self.tops.min(initial=np.inf))
+        order = np.argsort(self.lam)
+        first = self.lam[order[0]] if order.size else np.inf
+        second = self.lam[order[1]] if order.size > 1 else np.inf
+        self.a = min(first, top)
+        self.value = _ritz_bound(self.moments, self.a, wb2, self.g0)
+        # a with candidate i kept as well
+        a_without = np.full(self.lam.size, self.a)
+        if order.size:
+            a_without[order[0]] = min(second, top)
+        self._a_without = a_without
+
+    def if_kept(self) -> np.ndarray:
+        """Worst platform DOF's bound if candidate ``i`` were kept too (``n``)."""
+        if not self.lam.size:
+            return np.zeros(0)
+        m = self.moments[None, :, :] - self.terms
+        return _ritz_bound(m, self._a_without, self.wb2, self.g0).max(axis=1)
 
 
 def _select_for_platforms(pools: list[_Pool], band_hz: float, tolerance: float,
                           max_candidates: int, progress: Progress) -> np.ndarray:
-    """Keep, greedily, the largest term of :func:`_bound` until the bound ≤ tolerance.
-
-    The largest term is a discarded candidate (kept then) or a pool's modes above its
-    candidates (the pool then grows by a batch). Returns the bound reached.
-    """
+    """Keep discarded candidates, greedily (the one that lowers the worst bound most), until
+    the bound of :func:`_ritz_bound` is at most ``tolerance`` at every platform DOF; grow the
+    pool with the lowest unknown modes when no candidate helps. Returns the bound reached."""
     wb2 = (2 * np.pi * band_hz) ** 2
     while True:
-        err, parts = _bound(pools, wb2)
-        _tell(progress, f"platform flexibility bound {float(err.max()):.3g} "
-                        f"(target {tolerance:g})", 0.6)
-        if np.all(err <= tolerance):
-            return err
-        j = int(np.argmax(err))
-        best = max((float(term[j].max(initial=0.0)), c, False)
-                   for c, (term, _) in enumerate(parts))
-        grow = max(((float(unknown[j]), c, True) for c, (_, unknown) in enumerate(parts)
-                    if not pools[c].eig.exhausted), default=(0.0, 0, True))
-        value, c, is_unknown = max(best, grow)
-        if value <= 0.0:
+        bound = _PlatformBound(pools, wb2)
+        worst = float(bound.value.max(initial=0.0))
+        _tell(progress, f"platform flexibility bound {worst:.3g} (target {tolerance:g})", 0.6)
+        if worst <= tolerance:
+            return bound.value
+        after = bound.if_kept()
+        if after.size and float(after.min()) < worst:
+            c, i = bound.where[int(np.argmin(after))]
+            pools[c].keep[i] = True
+            continue
+        if bound.lam.size and float(bound.lam.min()) <= wb2:     # a mode inside the band
+            c, i = bound.where[int(np.argmin(bound.lam))]
+            pools[c].keep[i] = True
+            continue
+        growable = [c for c, p in enumerate(pools) if not p.eig.exhausted]
+        if not growable:
             raise ReductionError(
                 f"the platform criterion needs more than reduction.max_candidates = "
                 f"{max_candidates} candidate modes to bound the platforms' dynamic "
-                f"flexibility to {tolerance:g} up to {band_hz:g} Hz (reached "
-                f"{float(err.max()):.3g}); raise reduction.max_candidates, raise "
-                f"reduction.flexibility_tolerance or lower reduction.band_hz")
-        if is_unknown:
-            pools[c].grow(pools[c].eig.lam.size + _BATCH)
-        else:
-            pools[c].keep[int(np.argmax(parts[c][0][j]))] = True
+                f"flexibility to {tolerance:g} up to {band_hz:g} Hz (reached {worst:.3g}); "
+                f"raise reduction.max_candidates, raise reduction.flexibility_tolerance or "
+                f"lower reduction.band_hz")
+        c = min(growable, key=lambda k: bound.tops[k])
+        pools[c].grow(pools[c].eig.lam.size + _BATCH)
 
 
 def _platform_pools(eig: _Eigen | _Krylov, q: sp.csc_array | None,
                     symmetry: _Symmetry | None, K: sp.sparray, M: sp.sparray, F: np.ndarray,
-                    keep: np.ndarray, max_candidates: int) -> list[_Pool]:
-    """The participation subspace's pool, then one per other subspace the loads reach."""
+                    keep: np.ndarray, max_candidates: int, mr: np.ndarray) -> list[_Pool]:
+    """The participation subspace's pool (``mr``: its ``M r_x``), then one per other subspace
+    the loads reach."""
     if symmetry is None:
-        return [_Pool.of((), eig, q, F, keep)]
-    pools = [_Pool.of(symmetry.parity, eig, q, F, keep)]
+        return [_Pool.of((), eig, q, F, keep, mr)]
+    pools = [_Pool.of(symmetry.parity, eig, q, F, keep, mr)]
     scale = np.linalg.norm(F)
     for character in symmetry.characters()[1:]:
         qc = symmetry.basis(character)
@@ -884,10 +950,11 @@ def modal_reduction(K: sp.sparray, M: sp.sparray, r_x: np.ndarray,
     keep = np.zeros(eig.lam.size, dtype=bool)
     keep[chosen[0]] = True
     parity = symmetry.parity if symmetry is not None else ()
-    pools = [_Pool(parity, eig, q, np.zeros((eig.n, 0)), np.zeros(0), np.zeros(0), keep)]
+    pools = [_Pool(parity, eig, q, np.zeros((eig.n, 0)), np.zeros((3, 0)), keep)]
     bound = None
     if criterion == "platform" and modes is None:
-        pools = _platform_pools(eig, q, symmetry, K, M, F, keep, max_candidates)
+        pools = _platform_pools(eig, q, symmetry, K, M, F, keep, max_candidates,
+                                m_sub @ r_sub)
         bound = _select_for_platforms(pools, band_hz, flexibility_tolerance, max_candidates,
                                       progress)
     ratio = _ratio(eig, r_sub)                              # candidates may have grown
