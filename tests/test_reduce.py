@@ -615,3 +615,14 @@ def test_reduction_reports_its_progress() -> None:
     assert "Krylov space" in text and "modes converged" in text
     assert "x-participation" in text and "platform flexibility bound" in text
     assert all(0.0 <= f <= 1.0 for _, f in told)
+
+
+@pytest.mark.parametrize("solver", ["lanczos", "krylov"])
+def test_platform_criterion_out_of_candidates_says_so(solver: str) -> None:
+    """A bound the candidates cannot reach ends with a clear error (it once looped forever
+    when the Krylov space hit its size limit)."""
+    b = block((30.0, 16.0), h=2.0)
+    with pytest.raises(ReductionError, match="max_candidates = 60"):
+        modal_reduction(b.K, b.M, b.r, target=0.9, layout=b.layout, criterion="platform",
+                        platform_loads=_two_platforms(b, half=2.0).T, band_hz=15.0,
+                        flexibility_tolerance=1e-9, max_candidates=60, solver=solver)
