@@ -494,8 +494,9 @@ def test_paper_soil_2d_reduction_through_the_cache(monkeypatch, tmp_path) -> Non
     full = modal_reduction(soil.K, soil.M, soil.x_influence, soil.C_boundary, target=0.95)
     np.testing.assert_allclose(red.omega, full.omega, rtol=1e-9)
     sign = np.sign(np.einsum("ij,ij->j", red.shapes, soil.M @ full.shapes))
+    # shapes: Krylov Ritz vectors of relative residual ≤ 1e-4 each (design §13.2)
     np.testing.assert_allclose(sign[:, None] * red.damping * sign[None, :], full.damping,
-                               atol=1e-9 * np.abs(full.damping).max())
+                               atol=1e-4 * np.abs(full.damping).max())
     assert cache.cached_reduction(cfg).mode_table() == red.mode_table()
 
 

@@ -74,8 +74,8 @@ _BATCH = 40                 # candidates per Lanczos batch (ncv = 2 b + 1)
 _SYMMETRY_RTOL = 1e-10      # relative Frobenius tolerance of the mirror commutation checks
 _ORTHO_RTOL = 1e-10         # static vectors below this relative M-norm are dependent
 _RITZ_RTOL = 1e-4           # Ritz pair converged: residual below this fraction of its value
-_KRYLOV_STEP = 20           # vectors added to the Krylov space between checks of the choice
-_START_BANDS = 8            # the Krylov start block splits M r_x into this many loads
+_KRYLOV_STEP = 64           # at least this many vectors (or 10 %) between checks
+_START_BANDS = 32           # the Krylov start block splits M r_x into this many loads
 
 
 class ReductionError(RuntimeError):
@@ -932,10 +932,10 @@ def modal_reduction(K: sp.sparray, M: sp.sparray, r_x: np.ndarray,
         pool = min(_BATCH, max_candidates, eig.n)
     _tell(progress, f"factorising the soil stiffness ({eig.n} DOFs)", 0.3)
     while True:
-        eig.grow(eig.lam.size + max(_KRYLOV_STEP, eig.size // 4) if krylov else pool)
         known = eig.known
-        _tell(progress, f"{_describe(eig)}; candidates wanted: {pool}", 0.5)
         if known < pool and not eig.exhausted:
+            eig.grow(eig.lam.size + max(_KRYLOV_STEP, eig.size // 10) if krylov else pool)
+            _tell(progress, f"{_describe(eig)}; candidates wanted: {pool}", 0.5)
             continue
         ratio = _ratio(eig, r_sub)[: min(pool, known)]
         chosen = select_modes(ratio, target, modes)
