@@ -627,3 +627,32 @@ def test_platform_criterion_out_of_candidates_says_so(solver: str) -> None:
         modal_reduction(b.K, b.M, b.r, target=0.9, layout=b.layout, criterion="platform",
                         platform_loads=_two_platforms(b, half=2.0).T, band_hz=15.0,
                         flexibility_tolerance=1e-9, max_candidates=60, solver=solver)
+
+
+def test_ritz_bound_against_the_one_vector_galerkin_model() -> None:
+    """The closed form of design §13.1 on a discrete spectrum (no FE model): the exact
+    residual flexibility ``Σ w_i / (1 − ω² x_i)`` minus the static vector's Galerkin model
+    ``m0 / (1 − ω² x̄)`` is non-negative and at most the bound at every ω below ``√a``, and
+    for two modes the bound is tight within ``(1 − ω² x_min)/(1 − ω² x_max)``."""
+    from rtdst.branch.reduce import _ritz_bound
+
+    rng = np.random.default_rng(3)
+    lam = (2 * np.pi * rng.uniform(12.0, 80.0, 30)) ** 2
+    t2 = rng.uniform(0.0, 1.0, 30)
+    x = 1.0 / lam
+    m = np.array([[np.sum(t2 * x)], [np.sum(t2 * x**2)], [np.sum(t2 * x**3)]])
+    a = float(lam.min())
+    g0 = 2.0 * m[0]                                 # a kept part carrying half the flexibility
+    for f in (2.0, 6.0, 10.0, 11.5):
+        w2 = (2 * np.pi * f) ** 2
+        exact = np.sum(t2 * x / (1 - w2 * x)) - m[0, 0] / (1 - w2 * m[1, 0] / m[0, 0])
+        bound = float(_ritz_bound(m, a, w2, g0)[0]) * g0[0]
+        assert 0.0 <= exact <= bound * (1 + 1e-12), f
+    w2 = (2 * np.pi * 10.0) ** 2
+    pair = np.array([1.0, 2.0]) / (2 * np.pi * 30.0) ** 2           # 30 and 21.2 Hz
+    wt = np.array([1.0, 1.0])
+    m2 = np.array([[np.sum(wt * pair**k)] for k in range(3)])
+    exact = np.sum(wt / (1 - w2 * pair)) - m2[0, 0] / (1 - w2 * m2[1, 0] / m2[0, 0])
+    bound = float(_ritz_bound(m2, 1.0 / pair.max(), w2, m2[0])[0]) * m2[0, 0]
+    assert exact <= bound <= exact * (1 - w2 * pair.min()) / (1 - w2 * pair.max())
+    assert np.isinf(_ritz_bound(m2, 0.9 * w2, w2, m2[0])[0])   # a mode inside the band
