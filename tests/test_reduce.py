@@ -35,6 +35,7 @@ from rtdst.branch import cache
 from rtdst.branch.reduce import (
     DofLayout,
     ReductionError,
+    _Factor,
     modal_reduction,
     rayleigh_coefficients,
     reduce_soil,
@@ -177,6 +178,18 @@ def test_krylov_from_the_load_finds_the_participating_chain_modes() -> None:
     assert red.omega.size == need
     np.testing.assert_allclose(red.omega, omega_ex[best], rtol=1e-9)
     np.testing.assert_allclose(red.participation, ratio_ex[best], atol=1e-9)
+
+
+def test_sparse_factor_solves_a_block_of_loads_to_round_off() -> None:
+    # the factorisation used by both solvers (PARDISO without iterative refinement where
+    # installed, design §13.2): its backward error on a 3-D elastic block with 32 loads must
+    # stay at round-off, ‖K x − b‖ ≤ 1e-12 ‖b‖ (a Cholesky solve is backward stable: ~n ε)
+    b = block((6.0, 4.0, 3.0), soft_corner=True)
+    loads = np.random.default_rng(3).standard_normal((b.K.shape[0], 32))
+    x = _Factor(b.K, b.M).solve(loads)
+    assert x.shape == loads.shape
+    residual = np.linalg.norm(b.K @ x - loads, axis=0) / np.linalg.norm(loads, axis=0)
+    assert residual.max() <= 1e-12
 
 
 def test_singular_stiffness_rigid_body_mode() -> None:

@@ -299,6 +299,10 @@ def _factorise(A: sp.sparray) -> Callable[[np.ndarray], np.ndarray]:
         raise RuntimeError(f"PARDISO: {error}") from None
     if solver.get_iparm(14) > 0:            # perturbed pivots: singular to working precision
         raise RuntimeError("PARDISO: singular matrix")
+    # no iterative refinement: the defaults filled in at factorisation ask for two steps on
+    # every solve (each a residual and two more substitutions: 3-4x the solve time), which a
+    # Cholesky factor without perturbed pivots does not need (residual 1e-14 either way, §13.2)
+    solver.set_iparm(8, 0)
 
     def solve(b: np.ndarray) -> np.ndarray:
         x = solver.solve(upper, b)
