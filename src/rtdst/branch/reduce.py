@@ -266,7 +266,8 @@ class _Factor:
     """One factorisation of ``K − σ M``: ``σ = 0``, or just below 0 if K is singular.
 
     PARDISO (Intel MKL, through pypardiso; symmetric positive definite, nested-dissection
-    ordering, both cores) where it is installed, SuperLU otherwise (design §13.2).
+    ordering, both cores, no iterative refinement) where it is installed, SuperLU otherwise
+    (design §13.2).
     """
 
     def __init__(self, K: sp.sparray, M: sp.sparray):
