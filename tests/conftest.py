@@ -26,19 +26,19 @@ def loop_allocations(test, steps: tuple[int, ...]) -> list[int]:
     from numba.core.runtime import rtsys
 
     @njit
-    def drive(kernel, n, meas, args):
+    def drive(kernel, n, meas, frame):
         status = 0
         for k in range(n):
-            status += kernel(k, meas, *args)
+            status += kernel(k, meas, frame)
         return status
 
     if not nrt.memsys_stats_enabled():
         nrt.memsys_enable_stats()
     meas = np.zeros(2 * test.physical.n + 3)
-    drive(test._kernel, 2, meas, test._args)
+    drive(test._kernel, 2, meas, test._frame)
     counts = []
     for n in steps:
         before = rtsys.get_allocation_stats().alloc
-        assert drive(test._kernel, n, meas, test._args) == 0
+        assert drive(test._kernel, n, meas, test._frame) == 0
         counts.append(rtsys.get_allocation_stats().alloc - before)
     return counts

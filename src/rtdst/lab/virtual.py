@@ -55,7 +55,9 @@ from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, uint64
+from numba import njit, typeof, uint64
+from numba.core import types
+from numba.experimental import structref
 
 from rtdst import status
 from rtdst.lab.base import Lab, LabError, LabSetup, Measurement, first_nonfinite, limit_check
@@ -535,14 +537,23 @@ def virtual_lab_step(lab: VirtualLabArrays, cmd: float) -> int:
     return status.OK
 
 
+@structref.register
+class VirtualLabFrameType(types.StructRef):
+    """numba type of a :class:`VirtualLabFrame`."""
+
+
+class VirtualLabFrame(structref.StructRefProxy):
+    """The :class:`VirtualLabArrays` in one object: a call from Python unboxes this one
+    reference instead of each of its arrays (design §10.7)."""
+
+
+structref.define_proxy(VirtualLabFrame, VirtualLabFrameType, ["lab"])
+
+
 @njit(cache=True, nogil=True)
-def _virtual_lab_step_flat(par, coef, dbuf, fphi, fg, fc, load, hload, mbig, cbig, k1, fy,
-                           bstart, balpha, sst, fx, sc, wmat, wvec, rng, meas, truth, cmd):
-    """:func:`virtual_lab_step` with the bundle's arrays one by one: numba types a call from
-    Python with plain arrays on its fast path (a named tuple costs microseconds per call)."""
-    lab = VirtualLabArrays(par, coef, dbuf, fphi, fg, fc, load, hload, mbig, cbig, k1, fy,
-                           bstart, balpha, sst, fx, sc, wmat, wvec, rng, meas, truth)
-    return virtual_lab_step(lab, cmd)
+def _virtual_lab_step_frame(frame, cmd: float) -> int:
+    """:func:`virtual_lab_step` on a :class:`VirtualLabFrame` (the call from Python)."""
+    return virtual_lab_step(frame.lab, cmd)
 
 
 class VirtualLab(Lab):
@@ -567,6 +578,7 @@ class VirtualLab(Lab):
         self.tolerance = float(tolerance)
         self.max_iterations = int(max_iterations)
         self._buf: VirtualLabArrays | None = None
+        self._shear = np.zeros(0)
         self._meas = Measurement(specimen.n)
         self.truth = Measurement(specimen.n)
         self.iterations = 0
@@ -597,6 +609,10 @@ class VirtualLab(Lab):
             raise LabError(f"virtual lab: setup has {setup.n_floors} floors, the specimen "
                            f"{sp.n}")
         self._buf = self._allocate(setup.dt)
+        self._frame = VirtualLabFrame(self._buf)
+        # the compiled entry for the frame's type: no per-call type dispatch (design §10.7)
+        self._entry = _virtual_lab_step_frame.compile((typeof(self._frame), types.float64))
+        self._shear = self._buf.sst[4, int(self._buf.par[_OFF]):]
         self._meas.step = -1
         self.truth.step = -1
 
@@ -672,7 +688,7 @@ class VirtualLab(Lab):
 
     def _command(self, step: int, table_acceleration: float) -> None:
         buf = self._buf
-        code = _virtual_lab_step_flat(*buf, table_acceleration)
+        code = self._entry(self._frame, table_acceleration)
         if code != status.OK:
             raise LabError(f"virtual lab, the specimen at step {step}: {status.describe(code)}")
         self.iterations = int(buf.sc[_ITER])
@@ -686,8 +702,7 @@ class VirtualLab(Lab):
     @property
     def storey_shear(self) -> np.ndarray:
         """Storey spring shears of the last step (N, view)."""
-        buf = self._buf
-        return buf.sst[4, int(buf.par[_OFF]):]
+        return self._shear
 
     @property
     def servo_output(self) -> float:
@@ -706,8 +721,8 @@ class VirtualLab(Lab):
 
     def warmup(self) -> None:
         super().warmup()
-        buf = self._allocate(1e-3)
-        _virtual_lab_step_flat(*buf, 0.0)
-        _virtual_lab_step_flat(*buf, 0.1)
+        frame = VirtualLabFrame(self._allocate(1e-3))
+        _virtual_lab_step_frame(frame, 0.0)
+        _virtual_lab_step_frame(frame, 0.1)
         first_nonfinite(np.zeros(2))
         limit_check(np.full(3, np.inf), np.zeros(5), 0.0, 1e-3, True)

@@ -37,6 +37,8 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 from numba import njit, typeof
+from numba.core import types
+from numba.experimental import structref
 
 from rtdst.branch.model import SystemModel
 from rtdst.config.schema import Compensation
@@ -192,6 +194,29 @@ class CoupledScratch(NamedTuple):
     jac: np.ndarray
     zvec: np.ndarray
     yacc: np.ndarray
+
+
+#: the loop kernel's bundles, in the order of :class:`LoopFrame`'s fields
+LOOP_FIELDS = ("par", "coef", "ug", "g", "soil", "live", "phys_m", "phys_h", "b", "slin", "bstate",
+               "imp", "comp", "rec")
+
+
+@structref.register
+class LoopFrameType(types.StructRef):
+    """numba type of a :class:`LoopFrame`."""
+
+
+class LoopFrame(structref.StructRefProxy):
+    """Every argument of the loop kernel after ``(k, meas)`` in one object (fields
+    :data:`LOOP_FIELDS`: parameters, Newmark coefficients, excitation, soil arrays,
+    :class:`LoopLive`, the physical building's masses and heights, the numerical buildings'
+    :class:`~rtdst.solvers.bundles.BuildingArrays`, linear Newton matrix and
+    :class:`~rtdst.solvers.bundles.BuildingState`, :class:`CoupledScratch`, the compensator's
+    arrays, the record). A call from Python unboxes this one reference instead of every
+    array of the bundles (design §10.7); the kernel reads the bundles as fields."""
+
+
+structref.define_proxy(LoopFrame, LoopFrameType, list(LOOP_FIELDS))
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -424,9 +449,13 @@ def _make_loop_step(soil_step, soil_output, soil_propagate, soil_complete, compe
     (design §10.3); cached, so each set of kernels is compiled once per process."""
 
     @njit(nogil=True)
-    def loop_step(k, meas, par, coef, ug, g, soil_arrays, live, phys_m, phys_h, b, slin, st,
-                  imp, comp, rec):
-        """Steps 2–5 of the loop at step ``k`` (module docstring); returns a status code."""
+    def loop_step(k, meas, frame):
+        """Steps 2–5 of the loop at step ``k`` (module docstring) on a :class:`LoopFrame`;
+        returns a status code."""
+        par, coef, ug, g, soil_arrays = frame.par, frame.coef, frame.ug, frame.g, frame.soil
+        live, phys_m, phys_h, b, slin = frame.live, frame.phys_m, frame.phys_h, frame.b, \
+            frame.slin
+        st, imp, comp, rec = frame.bstate, frame.imp, frame.comp, frame.rec
         npl = live.lag.shape[0]
         kgrp = g.shape[1]
         row = rec[k]
@@ -566,14 +595,16 @@ class PartitionedTest:
         self.n_steps = excitation.time.size
         self.rec = prefaulted(self.n_steps, self.cols.total)
         self.par = self._parameters()
-        self._args = self._pack()
+        bundles = self._pack()
         live = self._live
         self.compensator: Compensator = build_compensator(CompensatorContext(
             dt=dt, n_steps=self.n_steps, excitation=excitation, platform=int(self.par[_PHYS]),
             kappa=self.physical.kappa, soil=self.ss,
             live={"state": live.state, "u_now": live.u_now, "lag": live.lag},
             settings=compensation or Compensation(), table_model=table_model))
-        self._args += (self.compensator.arrays, self.rec)
+        #: the kernel's arguments after ``(k, meas)``, in the order of :data:`LOOP_FIELDS`
+        self._bundles = (*bundles, self.compensator.arrays, self.rec)
+        self._frame = LoopFrame(*self._bundles)
         kern = self.ss.kernels
         self._kernel = _make_loop_step(kern.step, kern.output, kern.propagate, kern.complete,
                                        self.compensator.kernel)
@@ -607,7 +638,7 @@ class PartitionedTest:
         return par
 
     def _pack(self) -> tuple:
-        """The loop kernel's arguments up to the compensator's (allocated once)."""
+        """The loop kernel's bundles up to the compensator's (allocated once)."""
         names = self.model.platform_names
         npl = len(names)
         ss = self.ss
@@ -644,10 +675,10 @@ class PartitionedTest:
     def _warm_kernel(self) -> None:
         """Compile the loop kernel on copies of every array (no effect on the test)."""
         meas = np.zeros(2 * self.physical.n + 3)
-        self._kernel(0, meas, *_copied(self._args))
+        self._kernel(0, meas, LoopFrame(*_copied(self._bundles)))
         # the compiled entry for exactly these argument types: a call skips numba's per-call
-        # type dispatch, which costs microseconds for the named tuples of arrays
-        self._entry = self._kernel.compile(tuple(typeof(a) for a in (0, meas, *self._args)))
+        # type dispatch (design §10.7)
+        self._entry = self._kernel.compile((typeof(0), typeof(meas), typeof(self._frame)))
 
     def step(self, k: int) -> None:
         """One loop step (paper §3.4); raises on a bad measurement or a failed step."""
@@ -658,7 +689,7 @@ class PartitionedTest:
         lab.command(k, cmd[0])
         m = lab.measure()
         validate_measurement(m, k)
-        code = self._entry(k, m.buffer, *self._args)
+        code = self._entry(k, m.buffer, self._frame)
         if self.lab_shear is not None:
             self.lab_shear[k] = lab.storey_shear
         if code != OK:
