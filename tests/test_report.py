@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from dataclasses import replace
 from html.parser import HTMLParser
 from pathlib import Path
 from types import SimpleNamespace
@@ -22,6 +23,8 @@ import pytest
 import xarray as xr
 
 import rtdst
+from rtdst.branch.cache import cached_reduction
+from rtdst.branch.section import SECTION_MODES, SoilModes, mode_section
 from rtdst.config import paper_config, with_overrides
 from rtdst.motion import G
 from rtdst.report import PAPER_CASES, build_report, load_runs, paper_case
@@ -29,6 +32,7 @@ from rtdst.report.figures import plot_soil_modes
 from rtdst.report.paper_values import record_key
 from rtdst.results import peaks, save, tracking_delay
 from rtdst.substructures.building import build_building
+from rtdst.substructures.soil import build_soil
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 SCALE, SHIFT = 1.05, 2
@@ -100,8 +104,8 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> SimpleNamespace:
         write_case(runs, "artificial-0.2g", "artificial", 0.2, status="failed", error=BAD_ERROR)
         out = root / "out"
         index = build_report(runs, out, cfg)
-    return SimpleNamespace(sim=sim, test=test, out=out, index=index,
-                           html=index.read_text(encoding="utf-8"),
+    return SimpleNamespace(sim=sim, test=test, out=out, index=index, runs=runs, cfg=cfg,
+                           cache=root / "cache", html=index.read_text(encoding="utf-8"),
                            json=json.loads((out / "summary.json").read_text(encoding="utf-8")))
 
 
@@ -358,11 +362,69 @@ def test_unreadable_result_file_makes_a_failed_case(tmp_path: Path) -> None:
 
 def test_soil_modes_of_a_3d_model_are_drawn_on_a_section(tmp_path: Path,
                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """The section made with the reduction is the node plane nearest y = W/2, and its shapes
+    are the reduction's modes expanded on the mesh there (recomputed here from the mesh)."""
     monkeypatch.setenv("RTDST_CACHE_DIR", str(tmp_path / "cache"))
     cfg = with_overrides(paper_config(), {"soil.element_size": 3.0})
-    path = plot_soil_modes(cfg, tmp_path / "modes.png", n_modes=2)
+    reduced = cached_reduction(cfg)
+    sec = reduced.section
+    soil = build_soil(cfg)
+    j = int(np.argmin(np.abs(soil.grid[1] - soil.width / 2)))
+    nodes = np.flatnonzero(soil.node_grid[:, 1] == j)
+    assert f"y = {soil.grid[1][j]:.2f} m" in sec.where
+    np.testing.assert_array_equal(sec.x, soil.node_coords[nodes, 0])
+    np.testing.assert_array_equal(sec.z, soil.node_coords[nodes, 2])
+    assert sec.surface.sum() == soil.grid[0].size                     # one row of nodes
+    for c, i in enumerate(sec.modes):
+        u = soil.expand(reduced.shapes[:, i])[nodes]
+        np.testing.assert_allclose(sec.shapes[:, :, c], u[:, [0, 2]], rtol=0, atol=0)
+    ranked = [i for i in reduced.ranking if not reduced.is_static[i]]
+    assert list(sec.modes) == ranked[:SECTION_MODES]
+    # every quad is a rectangle of four section nodes (structured mesh)
+    corners = np.stack([sec.x[sec.quads], sec.z[sec.quads]], axis=-1)
+    assert np.allclose(corners[:, 0, 1], corners[:, 1, 1])
+    assert np.allclose(corners[:, 1, 0], corners[:, 2, 0])
+    path = plot_soil_modes(SoilModes.of(reduced), tmp_path / "modes.png", n_modes=2)
     assert path.read_bytes()[:8] == PNG_SIGNATURE
     assert matplotlib.image.imread(path).shape[1] > 500
+
+
+def _mode_rows(html: str) -> str:
+    start = html.index("<h3>Soil modes kept")
+    return html[start:html.index("<h3>", start + 4)]
+
+
+def test_report_reads_the_soil_modes_from_the_runs(built: SimpleNamespace, tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """With the cache empty and the mesher and eigen-solver refusing to run, the report
+    draws the same mode figure (pixel for pixel) as one drawn from a freshly meshed section,
+    and the same mode table as the reduction's."""
+    monkeypatch.setenv("RTDST_CACHE_DIR", str(built.cache))
+    reduced = cached_reduction(built.cfg)
+    fresh = mode_section(build_soil(built.cfg), reduced, [p.x for p in built.cfg.platforms])
+    ref = plot_soil_modes(SoilModes.of(replace(reduced, section=fresh)), tmp_path / "ref.png")
+    table = reduced.mode_table()
+
+    empty = tmp_path / "empty-cache"
+    monkeypatch.setenv("RTDST_CACHE_DIR", str(empty))
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the report re-meshed the soil or re-solved its modes")
+
+    for target in ("rtdst.substructures.soil.build_soil", "rtdst.branch.cache.reduce_soil",
+                   "rtdst.branch.reduce.reduce_soil"):
+        monkeypatch.setattr(target, refuse)
+    for cfg in (built.cfg, None):                     # given, and read from the first case
+        out = tmp_path / f"report-{cfg is None}"
+        html = build_report(built.runs, out, cfg).read_text(encoding="utf-8")
+        drawn = matplotlib.image.imread(out / "figures" / "soil_modes.png")
+        np.testing.assert_array_equal(drawn, matplotlib.image.imread(ref))
+        rows = _mode_rows(html)
+        assert rows == _mode_rows(built.html)
+        assert f"{reduced.n_modes} of {reduced.n_dofs} DOFs kept" in rows
+        for r in table[:12]:
+            assert f"<td>{r['frequency_hz']:.3f}</td>" in rows
+    assert not empty.exists() or not any(empty.iterdir())
 
 
 def test_case_without_case_json_is_incomplete(built: SimpleNamespace, tmp_path: Path) -> None:

@@ -20,6 +20,7 @@ import numpy as np
 import xarray as xr
 
 from rtdst.branch.model import Progress, SystemModel, build
+from rtdst.branch.section import SoilModes
 from rtdst.config import SystemConfig, dumps_config
 from rtdst.config.sizes import check_steps, record_warnings
 from rtdst.lab import Lab, lab_from_config
@@ -64,7 +65,8 @@ def simulate(model: SystemModel, motion: Record | Excitation | None = None,
     """Monolithic numerical simulation of the coupled system (paper §4.2, design §2.4)."""
     exc = motion if isinstance(motion, Excitation) else excitation_for(model, motion, base_dir)
     result = simulate_monolithic(model, exc, progress)
-    return to_dataset(result, dumps_config(model.config), _run_attrs(model, exc, "simulation"))
+    return _with_soil_modes(to_dataset(result, dumps_config(model.config),
+                                       _run_attrs(model, exc, "simulation")), model)
 
 
 def run_test(model: SystemModel, motion: Record | Excitation | None = None, *,
@@ -120,7 +122,7 @@ def run_test(model: SystemModel, motion: Record | Excitation | None = None, *,
                   "stop_cause": outcome.cause, "completed": outcome.completed,
                   "timing": json.dumps(_timing(outcome, lab))})
     attrs.update(result.meta)
-    ds = to_dataset(result, dumps_config(cfg), attrs)
+    ds = _with_soil_modes(to_dataset(result, dumps_config(cfg), attrs), model)
     if hasattr(lab, "round_trips_us"):  # a network lab (design §11.6)
         ds["link_round_trip_us"] = ("link_step", np.array(lab.round_trips_us), {
             "units": "us", "long_name": "round trip of each command (ramp-down included)"})
@@ -133,6 +135,17 @@ def _timing(outcome, lab: Lab) -> dict[str, object]:
     if hasattr(lab, "link_timing"):
         timing["link"] = lab.link_timing()
     return timing
+
+
+def _with_soil_modes(ds: xr.Dataset, model: SystemModel) -> xr.Dataset:
+    """``ds`` with the kept soil modes and their mesh section, what a report shows of the
+    soil (design §10.7); unchanged on a rigid base."""
+    if model.reduction is None:
+        return ds
+    variables, attrs = SoilModes.of(model.reduction).dataset_parts()
+    ds = ds.assign(variables)
+    ds.attrs.update(attrs)
+    return ds
 
 
 def _run_attrs(model: SystemModel, exc: Excitation, kind: str) -> dict[str, object]:

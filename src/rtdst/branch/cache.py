@@ -16,16 +16,19 @@ import json
 import os
 import tempfile
 import warnings
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from rtdst.branch.reduce import Candidates, Progress, ReducedSoil, reduce_soil
+from rtdst.branch.section import ModeSection, mode_section
 from rtdst.config import SystemConfig
 
-FORMAT_VERSION = 1
-"""Bump when the stored arrays or their meaning change: old files are then ignored."""
+FORMAT_VERSION = 2
+"""Bump when the stored arrays or their meaning change: old files are then ignored
+(2: the mode section of the report, design §10.7)."""
 
 
 def cache_dir() -> Path:
@@ -85,6 +88,7 @@ def cached_reduction(cfg: SystemConfig, progress: Progress = None) -> ReducedSoi
 
 
 def _compute(cfg: SystemConfig, progress: Progress) -> ReducedSoil:
+    """Mesh, reduce, and draw the section of the modes while the mesh exists."""
     from rtdst.substructures.platform import platform_readout
     from rtdst.substructures.soil import build_soil
 
@@ -92,7 +96,9 @@ def _compute(cfg: SystemConfig, progress: Progress) -> ReducedSoil:
     soil = build_soil(cfg, progress)
     readouts = {p.name: platform_readout(soil, p) for p in cfg.platforms}
     _tell(progress, "eigen solution", 0.5)
-    return reduce_soil(cfg, soil, readouts, progress)
+    reduced = reduce_soil(cfg, soil, readouts, progress)
+    section = mode_section(soil, reduced, np.array([p.x for p in cfg.platforms]))
+    return replace(reduced, section=section)
 
 
 def _tell(progress: Progress, stage: str, fraction: float) -> None:
@@ -128,6 +134,8 @@ def save_reduction(path: Path, reduced: ReducedSoil, material: dict[str, Any]) -
         "is_static": reduced.is_static,
         "meta": np.asarray(json.dumps(meta, default=_jsonable)),
     }
+    if reduced.section is not None:
+        arrays.update({f"section_{k}": v for k, v in reduced.section.arrays().items()})
     path.parent.mkdir(parents=True, exist_ok=True)
     _atomic_write(path, lambda f: np.savez(f, **arrays))
     sidecar = {"what": "rtdst soil modal reduction (paper Eq. 1-3)", "file": path.name,
@@ -163,6 +171,9 @@ def load_reduction(path: Path, key: str | None = None) -> ReducedSoil:
             n_dofs=int(z["n_dofs"]),
             is_static=z["is_static"],
             info=meta.get("info", {}),
+            section=(ModeSection.from_arrays({k[8:]: z[k] for k in z.files
+                                              if k.startswith("section_")})
+                     if "section_shapes" in z.files else None),
         )
     expected = {"shapes": (reduced.n_dofs, m), "damping": (m, m),
                 "node_mass_modes": (reduced.node_x.size, m), "participation": (m,)}

@@ -62,6 +62,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.spatial import cKDTree
 
+from rtdst.branch.section import ModeSection, SoilModes
+
 if TYPE_CHECKING:
     from rtdst.config import SystemConfig
 
@@ -998,6 +1000,8 @@ class ReducedSoil:
     n_dofs: int
     is_static: np.ndarray
     info: dict[str, Any] = field(default_factory=dict)
+    #: the modes drawn on a mesh section, made with the reduction (design §10.7)
+    section: ModeSection | None = None
 
     @property
     def n_modes(self) -> int:
@@ -1019,13 +1023,7 @@ class ReducedSoil:
 
     def mode_table(self) -> list[dict[str, Any]]:
         """Rows (rank, index, frequency, ratio, cumulative, static) in ranking order."""
-        f, cum = self.frequencies_hz, self.cumulative
-        return [
-            {"rank": rank + 1, "index": int(i) + 1, "frequency_hz": float(f[i]),
-             "ratio": float(self.participation[i]), "cumulative": float(cum[rank]),
-             "static": bool(self.is_static[i])}
-            for rank, i in enumerate(self.ranking)
-        ]
+        return SoilModes.of(self).mode_table()
 
 
 def soil_layout(soil: Any) -> DofLayout | None:

@@ -20,6 +20,7 @@ from importlib import metadata
 from pathlib import Path
 
 from rtdst import __version__
+from rtdst.branch.section import SoilModes
 from rtdst.config import SystemConfig
 from rtdst.motion.record import Record
 from rtdst.report import figures
@@ -121,6 +122,24 @@ def _case_figures(item: CaseSummary, fig_dir: Path) -> list[FigureEntry]:
     return entries
 
 
+def soil_modes(cases: list[CaseRun], cfg: SystemConfig | None) -> SoilModes | None:
+    """The soil modes of ``cfg`` as the runs' files hold them (a case whose reduction is the
+    same); the reduction cache only for a system no case ran (design §10.7)."""
+    if cfg is None or cfg.soil.kind != "fe":
+        return None
+    from rtdst.branch.cache import cache_key, cached_reduction
+
+    key = cache_key(cfg)
+    for case in cases:
+        if case.config is None or case.config.soil.kind != "fe" or cache_key(case.config) != key:
+            continue
+        for ds in case.runs.values():
+            modes = SoilModes.from_dataset(ds)
+            if modes is not None:
+                return modes
+    return SoilModes.of(cached_reduction(cfg))
+
+
 def build_report(runs_dir: Path, out_dir: Path, cfg: SystemConfig | None = None) -> Path:
     """Build the report of the runs under ``runs_dir`` in ``out_dir``; returns index.html.
 
@@ -138,6 +157,7 @@ def build_report(runs_dir: Path, out_dir: Path, cfg: SystemConfig | None = None)
         first = next((c for c in cases if c.config is not None), None)
         if first is not None:
             cfg, origin = first.config, f"The configuration of case {first.id}"
+    modes = soil_modes(cases, cfg)
     data_files = [write_summary_csv(summaries, out_dir / "summary.csv"),
                   write_summary_json(summary_data(summaries), out_dir / "summary.json")]
     shown: list[FigureEntry] = []
@@ -150,17 +170,13 @@ def build_report(runs_dir: Path, out_dir: Path, cfg: SystemConfig | None = None)
                                                              fig_dir / "records_spectrum.png"),
                                  "Fourier amplitude spectra of the records used "
                                  "(cf. paper Fig. 10)."))
-    reduced = None
-    if cfg is not None and cfg.soil.kind == "fe":
-        from rtdst.branch.cache import cached_reduction
-
-        reduced = cached_reduction(cfg)
-        shown.append(FigureEntry(figures.plot_soil_modes(cfg, fig_dir / "soil_modes.png"),
+    if modes is not None and modes.section is not None:
+        shown.append(FigureEntry(figures.plot_soil_modes(modes, fig_dir / "soil_modes.png"),
                                  "The soil modes of largest x-mass participation, "
                                  "deformed mesh."))
     content = ReportContent(
         title=f"rtdst report: {cfg.title if cfg is not None else runs_dir.name}",
-        cfg=cfg, cfg_origin=origin, reduced=reduced, summaries=summaries, figures=shown,
+        cfg=cfg, cfg_origin=origin, modes=modes, summaries=summaries, figures=shown,
         case_figures={s.case.id: _case_figures(s, fig_dir) for s in summaries},
         data_files=data_files, versions=versions(cases),
         generated=datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),

@@ -18,7 +18,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 
-from rtdst.config import SystemConfig
+from rtdst.branch.section import SoilModes
 from rtdst.motion.record import Record
 from rtdst.report.paper_values import PAPER_UNITS, RESPONSE_LABELS, PaperCase
 from rtdst.report.summary import timing
@@ -168,74 +168,51 @@ def plot_hysteresis(sim: xr.Dataset, building: str, path: Path, test: xr.Dataset
     return _save(fig, path)
 
 
-def _section_quads(node_grid: np.ndarray, nodes: np.ndarray) -> np.ndarray:
-    """Quads ``(k, 4)`` of node indices of a structured (x, z) section given by ``nodes``."""
-    ix, iz = node_grid[nodes, 0], node_grid[nodes, -1]
-    index = np.full((ix.max() + 1, iz.max() + 1), -1)
-    index[ix, iz] = nodes
-    quads = np.stack([index[:-1, :-1], index[1:, :-1], index[1:, 1:], index[:-1, 1:]],
-                     axis=-1).reshape(-1, 4)
-    return quads[(quads >= 0).all(axis=1)]
-
-
-def plot_soil_modes(cfg: SystemConfig, path: Path, n_modes: int = 4) -> Path:
-    """Deformed soil mesh of the ``n_modes`` retained modes of largest x-mass participation
-    (paper Eq. 1–3, Table 3): the 2-D model, or the section nearest ``y = W/2`` of a 3-D one."""
-    from rtdst.branch.cache import cached_reduction
-    from rtdst.substructures.soil import build_soil
-
-    if cfg.soil.kind != "fe":
-        raise ValueError("plot_soil_modes: the system has a rigid base, no soil modes")
-    reduced = cached_reduction(cfg)
-    soil = build_soil(cfg)
-    if reduced.n_dofs != soil.n_dofs:
-        raise ValueError(f"plot_soil_modes: the reduction has {reduced.n_dofs} DOFs, the soil "
-                         f"mesh {soil.n_dofs}")
-    ranked = [i for i in reduced.ranking if not reduced.is_static[i]][:n_modes]
-    if soil.dimension == 3:
-        j = int(np.argmin(np.abs(soil.grid[1] - soil.width / 2)))
-        nodes = np.flatnonzero(soil.node_grid[:, 1] == j)
-        where = f"3-D model, section y = {soil.grid[1][j]:.2f} m"
-    else:
-        nodes = np.arange(soil.n_nodes)
-        where = f"2-D plane strain, thickness {soil.width:g} m"
-    quads = _section_quads(soil.node_grid, nodes)
-    xz = soil.node_coords[:, [0, -1]]
-    top = nodes[np.isclose(xz[nodes, 1], soil.depth)]
+def plot_soil_modes(modes: SoilModes, path: Path, n_modes: int | None = None) -> Path:
+    """Deformed soil mesh section of the modes of largest x-mass participation that
+    ``modes.section`` holds (paper Eq. 1–3, Table 3; all of them, or the first ``n_modes``):
+    drawn from a run's files, no re-meshing (design §10.7)."""
+    sec = modes.section
+    if sec is None:
+        raise ValueError("plot_soil_modes: no mode section (a rigid base, or a run file "
+                         "written without one)")
+    ranked = list(sec.modes[:n_modes])
+    xz = np.column_stack([sec.x, sec.z])
     ncols = 2 if len(ranked) > 1 else 1
     nrows = -(-len(ranked) // ncols)
     fig = _figure(6.0 * ncols, 3.3 * nrows + 0.8)
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
     collection = None
-    for ax, i in zip(axes, ranked, strict=False):
-        u = soil.expand(reduced.shapes[:, i])[:, [0, -1]]
-        if u[top, 0].sum() < 0:
+    for c, (ax, i) in enumerate(zip(axes, ranked, strict=False)):
+        u = sec.shapes[:, :, c]
+        if u[sec.surface, 0].sum() < 0:
             u = -u
         magnitude = np.linalg.norm(u, axis=1)
-        scale = 0.08 * max(soil.length, soil.depth) / max(float(magnitude[nodes].max()), 1e-300)
-        deformed = xz + scale * u
-        collection = PolyCollection(deformed[quads], array=magnitude[quads].mean(axis=1)
-                                    / magnitude[nodes].max(), cmap="viridis", clim=(0.0, 1.0),
-                                    edgecolors="k", linewidths=0.15)
+        peak = max(float(magnitude.max()), 1e-300)
+        deformed = xz + 0.08 * max(sec.length, sec.depth) / peak * u
+        collection = PolyCollection(deformed[sec.quads],
+                                    array=magnitude[sec.quads].mean(axis=1) / peak,
+                                    cmap="viridis", clim=(0.0, 1.0), edgecolors="k",
+                                    linewidths=0.15)
         ax.add_collection(collection)
-        ax.plot([0, soil.length, soil.length, 0, 0], [0, 0, soil.depth, soil.depth, 0],
+        ax.plot([0, sec.length, sec.length, 0, 0], [0, 0, sec.depth, sec.depth, 0],
                 color="0.5", linestyle=":", linewidth=0.8)
-        for p in cfg.platforms:
-            ax.plot(p.x, soil.depth, "v", color="tab:red", markersize=7)
-        ax.set_xlim(-0.1 * soil.length, 1.1 * soil.length)
-        ax.set_ylim(-0.1 * soil.depth, 1.25 * soil.depth)
+        for x in sec.platform_x:
+            ax.plot(x, sec.depth, "v", color="tab:red", markersize=7)
+        ax.set_xlim(-0.1 * sec.length, 1.1 * sec.length)
+        ax.set_ylim(-0.1 * sec.depth, 1.25 * sec.depth)
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("z (m)")
-        ax.set_title(f"mode {i + 1}: f = {reduced.frequencies_hz[i]:.2f} Hz, "
-                     f"participation {100 * reduced.participation[i]:.1f} %", fontsize=10)
+        ax.set_title(f"mode {i + 1}: f = {modes.frequencies_hz[i]:.2f} Hz, "
+                     f"participation {100 * modes.participation[i]:.1f} %", fontsize=10)
     for ax in axes[len(ranked):]:
         ax.set_visible(False)
     if collection is not None:
         fig.colorbar(collection, ax=axes[:len(ranked)].tolist(),
                      label="|u| / max |u| (mode shape)", shrink=0.8)
-    fig.suptitle(f"Soil modes of largest x-mass participation ({where}; ▼ platforms); "
-                 f"{reduced.n_modes} modes kept, {100 * reduced.cumulative[-1]:.1f} %",
+    fig.suptitle(f"Soil modes of largest x-mass participation ({sec.where}; ▼ platforms); "
+                 f"{modes.n_modes} modes kept, {100 * modes.cumulative[-1]:.1f} %",
                  fontsize=10)
     return _save(fig, path)
 

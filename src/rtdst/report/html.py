@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
-from rtdst.branch.reduce import ReducedSoil
+from rtdst.branch.section import SoilModes
 from rtdst.config import SystemConfig, dumps_config
 from rtdst.report.paper_values import PAPER_UNITS, RESPONSE_LABELS, SOURCE, record_label
 from rtdst.report.summary import TEST_ATTRS, CaseSummary, Row
@@ -65,7 +65,7 @@ class ReportContent:
     title: str
     cfg: SystemConfig | None
     cfg_origin: str
-    reduced: ReducedSoil | None
+    modes: SoilModes | None
     summaries: list[CaseSummary]
     figures: list[FigureEntry]
     case_figures: dict[str, list[FigureEntry]]
@@ -144,7 +144,7 @@ def _system(content: ReportContent) -> str:
     parts.append('<p class="note">κ = Σ m<sub>i</sub> h<sub>i</sub> / Σ m<sub>i</sub>: the '
                  "height of the uniform rocking inertia in the table command (docs/design.md; "
                  "the paper's equivalence coefficient 1.6 for S1).</p>\n")
-    red = content.reduced
+    red = content.modes
     if red is not None:
         table = red.mode_table()
         parts.append(
@@ -159,8 +159,8 @@ def _system(content: ReportContent) -> str:
               f"{100 * r['cumulative']:.2f}", "static" if r["static"] else "mode"]
              for r in table[:12]], ()))
         if len(table) > 12:
-            parts.append(f'<p class="note">… {len(table) - 12} more modes in the '
-                         "reduction cache.</p>\n")
+            parts.append(f'<p class="note">… {len(table) - 12} more modes in the run '
+                         "files (<code>soil_mode_*</code>).</p>\n")
     gm, tw = cfg.ground_motion, cfg.ground_motion.travelling_wave
     parts.append(f"<h3>Input and analysis</h3><p>Travelling wave: v = {tw.velocity:g} m/s, "
                  f"γ = {tw.attenuation:g}, "
