@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/bench_test_loop.py [--json bench/results/test_loop.json]
         [--duration 31.2] [--rates 1024 2048 4096] [--modes 60 200 500 1000 2000]
-        [--rt-priority 50]
+        [--rt-priority 50] [--compensation polynomial]
 
 1. Per-step compute of everything in the loop — virtual lab (servo, delay, CSI, noise),
    rocking correction, S2's Newmark–Newton step, coupling forces, the soil's FOH step,
@@ -76,9 +76,14 @@ def main() -> None:
     parser.add_argument("--rt-priority", type=int, default=None,
                         help="SCHED_FIFO priority of the real-time runs (default: none)")
     parser.add_argument("--no-compute", action="store_true", help="real-time runs only")
+    parser.add_argument("--compensation", default=None,
+                        help="test.compensation.method (default: the configuration's)")
     args = parser.parse_args()
-    over = {"ground_motion.duration": args.duration} if args.duration else {}
-    out: dict[str, object] = {"machine": machine()}
+    over: dict[str, object] = {"ground_motion.duration": args.duration} if args.duration \
+        else {}
+    if args.compensation:
+        over["test.compensation.method"] = args.compensation
+    out: dict[str, object] = {"machine": machine(), "overrides": over}
 
     cfg = with_overrides(paper_config(), over)
     model = build(cfg)

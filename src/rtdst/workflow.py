@@ -139,7 +139,7 @@ def _timing(outcome, lab: Lab) -> dict[str, object]:
 
 def _with_soil_modes(ds: xr.Dataset, model: SystemModel) -> xr.Dataset:
     """``ds`` with the kept soil modes and their mesh section, what a report shows of the
-    soil (design §10.7); unchanged on a rigid base."""
+    soil (design §10.8); unchanged on a rigid base."""
     if model.reduction is None:
         return ds
     variables, attrs = SoilModes.of(model.reduction).dataset_parts()

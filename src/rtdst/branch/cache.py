@@ -28,7 +28,7 @@ from rtdst.config import SystemConfig
 
 FORMAT_VERSION = 2
 """Bump when the stored arrays or their meaning change: old files are then ignored
-(2: the mode section of the report, design §10.7)."""
+(2: the mode section of the report, design §10.8)."""
 
 
 def cache_dir() -> Path:

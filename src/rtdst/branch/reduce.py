@@ -1000,7 +1000,7 @@ class ReducedSoil:
     n_dofs: int
     is_static: np.ndarray
     info: dict[str, Any] = field(default_factory=dict)
-    #: the modes drawn on a mesh section, made with the reduction (design §10.7)
+    #: the modes drawn on a mesh section, made with the reduction (design §10.8)
     section: ModeSection | None = None
 
     @property

@@ -1,4 +1,4 @@
-"""The kept soil modes as a report shows them (design §10.7): the mode table (paper Table 3)
+"""The kept soil modes as a report shows them (design §10.8): the mode table (paper Table 3)
 and the modes of largest x-mass participation on a plane section of the mesh (paper Eq. 1–3).
 
 Made where the mesh exists — when the reduction is computed — and kept with it in the

@@ -22,14 +22,12 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
-    PositiveFloat,
     field_validator,
     model_validator,
 )
 
 from rtdst.units import G
 
-Positive = PositiveFloat
 Ratio = Annotated[float, Field(ge=0.0, lt=1.0)]
 # sane ranges (SI): finite, and far beyond any real soil, structure, table or record
 Length = Annotated[float, Field(gt=0.0, le=1e4)]  # m

@@ -710,11 +710,6 @@ class VirtualLab(Lab):
         return float(self._buf.sc[_AS])
 
     @property
-    def delayed_command(self) -> float:
-        """The command after the pure delay, at the last step."""
-        return float(self._buf.sc[_UPREV])
-
-    @property
     def kernel_args(self) -> tuple[VirtualLabArrays]:
         """``virtual_lab_step(*kernel_args, cmd)`` — for calling from a compiled loop."""
         return (self._buf,)

@@ -124,7 +124,7 @@ def _case_figures(item: CaseSummary, fig_dir: Path) -> list[FigureEntry]:
 
 def soil_modes(cases: list[CaseRun], cfg: SystemConfig | None) -> SoilModes | None:
     """The soil modes of ``cfg`` as the runs' files hold them (a case whose reduction is the
-    same); the reduction cache only for a system no case ran (design §10.7)."""
+    same); the reduction cache only for a system no case ran (design §10.8)."""
     if cfg is None or cfg.soil.kind != "fe":
         return None
     from rtdst.branch.cache import cache_key, cached_reduction

@@ -171,7 +171,7 @@ def plot_hysteresis(sim: xr.Dataset, building: str, path: Path, test: xr.Dataset
 def plot_soil_modes(modes: SoilModes, path: Path, n_modes: int | None = None) -> Path:
     """Deformed soil mesh section of the modes of largest x-mass participation that
     ``modes.section`` holds (paper Eq. 1–3, Table 3; all of them, or the first ``n_modes``):
-    drawn from a run's files, no re-meshing (design §10.7)."""
+    drawn from a run's files, no re-meshing (design §10.8)."""
     sec = modes.section
     if sec is None:
         raise ValueError("plot_soil_modes: no mode section (a rigid base, or a run file "
