@@ -327,13 +327,14 @@ class VirtualLabArrays(NamedTuple):
     truth: np.ndarray
 
 
+# The stages take the arrays they use, not the bundle: an inlined call binds its arguments,
+# and binding the bundle counts a reference to each of its 22 arrays (design §10.7).
 @njit(cache=True, nogil=True, inline="always")
-def _pure_delay(lab, cmd: float) -> float:
+def _pure_delay(par, dbuf, sc, cmd: float) -> float:
     """The command after the pure delay (ring buffer, linear interpolation)."""
-    nd = lab.par[_ND]
+    nd = par[_ND]
     if nd <= 0.0:
         return cmd
-    dbuf, sc = lab.dbuf, lab.sc
     nb = dbuf.size
     head = (int(sc[_HEAD]) + 1) % nb
     sc[_HEAD] = head
@@ -344,10 +345,9 @@ def _pure_delay(lab, cmd: float) -> float:
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _actuator(lab, u: float, first: bool) -> float:
-    """``a_s``: the actuator and band filter (exact FOH) on the delayed command, at rest at
-    ``t_0``."""
-    fphi, fg, fc, fx = lab.fphi, lab.fg, lab.fc, lab.fx
+def _actuator(fphi, fg, fc, fx, u_prev: float, u: float, first: bool) -> float:
+    """``a_s``: the actuator and band filter (exact FOH) on the delayed command ``u`` (the
+    last one ``u_prev``), at rest at ``t_0``."""
     nf = fx.size
     if nf == 0:
         return u
@@ -355,9 +355,8 @@ def _actuator(lab, u: float, first: bool) -> float:
         for i in range(nf):
             fx[i] = 0.0
     else:
-        up = lab.sc[_UPREV]
         for i in range(nf):
-            s = fg[i, 0] * up + fg[i, 1] * u
+            s = fg[i, 0] * u_prev + fg[i, 1] * u
             for j in range(nf):
                 s += fphi[i, j] * fx[j]
             fc[nf + 1 + i] = s  # scratch slots after C and D
@@ -370,54 +369,55 @@ def _actuator(lab, u: float, first: bool) -> float:
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _specimen_forces(lab, xn, off, n):
+def _specimen_forces(xn, off, n, bstart, k1, fy, balpha, sst, wvec, ktab: float) -> None:
     """Storey forces at the trial ``xn`` (``wvec`` rows) and the table's spring on ``e``."""
-    wvec = lab.wvec
-    storey_forces(xn[off:], lab.bstart, lab.k1, lab.fy, lab.balpha, lab.sst[3, off:],
+    storey_forces(xn[off:], bstart, k1, fy, balpha, sst[3, off:],
                   wvec[0, :n], wvec[1, :n], wvec[2, :n], wvec[3, :n], wvec[4, off:])
     if off:
-        wvec[4, 0] = lab.par[_KTAB] * xn[0]
+        wvec[4, 0] = ktab * xn[0]
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _specimen_at_rest(lab, a_s: float) -> int:
-    """The first step: at rest, accelerations from equilibrium under ``a_s``."""
+def _specimen_at_rest(lab, a_s: float, rock: float) -> int:
+    """The first step: at rest, accelerations from equilibrium under ``a_s`` (once a test)."""
     sst, wmat, resid = lab.sst, lab.wmat, lab.wvec[5]
-    for i in range(lab.load.size):
+    load, hload, mbig = lab.load, lab.hload, lab.mbig
+    for i in range(load.size):
         sst[0, i] = 0.0
         sst[1, i] = 0.0
         sst[3, i] = 0.0
         sst[4, i] = 0.0
-        resid[i] = -lab.load[i] * a_s - lab.hload[i] * lab.sc[_ROCK]
-        for j in range(lab.load.size):
-            wmat[i, j] = lab.mbig[i, j]
+        resid[i] = -load[i] * a_s - hload[i] * rock
+        for j in range(load.size):
+            wmat[i, j] = mbig[i, j]
     if not _cholesky_solve(wmat, resid, sst[2]):
         return status.NOT_POSITIVE_DEFINITE
     return status.OK
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _specimen_step(lab, a_s: float) -> int:
+def _specimen_step(par, coef, mbig, cbig, load, hload, bstart, k1, fy, balpha, sst, wmat,
+                   wvec, sc, a_s: float) -> int:
     """Specimen (+ table tracking error) one Newmark–Newton step under ``a_s``:
     ``mbig ẍ + cbig ẋ + [k_t e, f(q)] = −load · a_s``; iterations in ``sc[_ITER]``."""
-    par, coef, sst, wmat, wvec = lab.par, lab.coef, lab.sst, lab.wmat, lab.wvec
-    mbig, cbig, load, hload = lab.mbig, lab.cbig, lab.load, lab.hload
     n1 = load.size
     off = int(par[_OFF])
     n = n1 - off
     x, v, acc = sst[0], sst[1], sst[2]
     force, resid, dq, xn, an, vn = wvec[4], wvec[5], wvec[6], wvec[7], wvec[8], wvec[9]
+    knewton, tangent = wmat[off:, off:], wvec[2, :n]
     c1 = coef[newmark.MA0]
     c2 = coef[newmark.A1]
     tol = par[_TOL]
     maxit = int(par[_MAXIT])
-    rock = lab.sc[_ROCK]
+    ktab = par[_KTAB]
+    rock = sc[_ROCK]
     for i in range(n1):
         xn[i] = newmark.predictor(x[i], v[i], acc[i], coef)
     iters = 0
     converged = False
     while True:
-        _specimen_forces(lab, xn, off, n)
+        _specimen_forces(xn, off, n, bstart, k1, fy, balpha, sst, wvec, ktab)
         for i in range(n1):
             vn[i], an[i] = newmark.corrector(xn[i], x[i], v[i], acc[i], coef)
         rmax = 0.0
@@ -443,19 +443,19 @@ def _specimen_step(lab, a_s: float) -> int:
             for j in range(n1):
                 wmat[i, j] = c1 * mbig[i, j] + c2 * cbig[i, j]
         if off:
-            wmat[0, 0] += par[_KTAB]
-        add_storey_tangent(wmat[off:, off:], wvec[2, :n], lab.bstart)
+            wmat[0, 0] += ktab
+        add_storey_tangent(knewton, tangent, bstart)
         if not _cholesky_solve(wmat, resid, dq):
             return status.NOT_POSITIVE_DEFINITE
         small = add_update(xn, dq, 0)
         iters += 1
         if small:  # converged to rounding: the residual is noise now
-            _specimen_forces(lab, xn, off, n)
+            _specimen_forces(xn, off, n, bstart, k1, fy, balpha, sst, wvec, ktab)
             for i in range(n1):
                 vn[i], an[i] = newmark.corrector(xn[i], x[i], v[i], acc[i], coef)
             converged = True
             break
-    lab.sc[_ITER] = iters
+    sc[_ITER] = iters
     if not converged:
         return status.NOT_CONVERGED
     for i in range(n1):
@@ -469,15 +469,14 @@ def _specimen_step(lab, a_s: float) -> int:
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _table_motion(lab, a_s: float, first: bool) -> float:
+def _table_motion(par, sst, sc, a_s: float, first: bool) -> float:
     """The table's acceleration (``a_s − ë`` with CSI) and its integrated motion."""
-    sc = lab.sc
-    a_t = a_s - lab.sst[2, 0] if lab.par[_OFF] else a_s
+    a_t = a_s - sst[2, 0] if par[_OFF] else a_s
     if first:
         x_t, v_t = 0.0, 0.0
     else:
         x_t, v_t = newmark.average_acceleration_kinematics(sc[_XT], sc[_VT], sc[_AT], a_t,
-                                                           lab.par[_DT])
+                                                           par[_DT])
     sc[_AT] = a_t
     sc[_VT] = v_t
     sc[_XT] = x_t
@@ -485,25 +484,25 @@ def _table_motion(lab, a_s: float, first: bool) -> float:
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _sensors(lab, a_t: float) -> None:
+def _sensors(par, load, hload, sst, sc, rng, truth, meas, a_t: float) -> None:
     """True motions into ``truth``; accelerations with noise and quantisation into ``meas``."""
-    truth, meas, sst, sc = lab.truth, lab.meas, lab.sst, lab.sc
-    off = int(lab.par[_OFF])
-    n = lab.load.size - off
+    off = int(par[_OFF])
+    n = load.size - off
+    rock = sc[_ROCK]
     for i in range(n):
-        truth[i] = a_t + sst[2, off + i] + lab.hload[off + i] / lab.load[off + i] * sc[_ROCK]
+        truth[i] = a_t + sst[2, off + i] + hload[off + i] / load[off + i] * rock
         truth[n + 3 + i] = sst[0, off + i]
     truth[n] = a_t
     truth[n + 1] = sc[_XT]
     truth[n + 2] = sc[_VT]
-    noise = lab.par[_NOISE]
-    lsb = lab.par[_LSB]
+    noise = par[_NOISE]
+    lsb = par[_LSB]
     for i in range(2 * n + 3):
         meas[i] = truth[i]
     for i in range(n + 1):
         val = truth[i]
         if noise > 0.0:
-            val += noise * gaussian(lab.rng)
+            val += noise * gaussian(rng)
         if lsb > 0.0:
             val = lsb * math.floor(val / lsb + 0.5)
         meas[i] = val
@@ -519,21 +518,24 @@ def virtual_lab_step(lab: VirtualLabArrays, cmd: float) -> int:
     (``OK``, ``NOT_CONVERGED``, ``NOT_POSITIVE_DEFINITE``); the Newton iterations are left in
     ``sc[_ITER]``. Buffers: ``[a_floor (n), a_table, x_table, v_table, u_floor (n)]``.
     """
-    first = lab.sc[_STARTED] == 0.0
-    u = _pure_delay(lab, cmd)
-    a_s = _actuator(lab, u, first)
-    lab.sc[_UPREV] = u
-    lab.sc[_AS] = a_s
+    par, sc, sst = lab.par, lab.sc, lab.sst
+    first = sc[_STARTED] == 0.0
+    u = _pure_delay(par, lab.dbuf, sc, cmd)
+    a_s = _actuator(lab.fphi, lab.fg, lab.fc, lab.fx, sc[_UPREV], u, first)
+    sc[_UPREV] = u
+    sc[_AS] = a_s
     if first:
-        lab.sc[_ITER] = 0
-        code = _specimen_at_rest(lab, a_s)
+        sc[_ITER] = 0
+        code = _specimen_at_rest(lab, a_s, sc[_ROCK])
     else:
-        code = _specimen_step(lab, a_s)
+        code = _specimen_step(par, lab.coef, lab.mbig, lab.cbig, lab.load, lab.hload,
+                              lab.bstart, lab.k1, lab.fy, lab.balpha, sst, lab.wmat, lab.wvec,
+                              sc, a_s)
     if code != status.OK:
         return code
-    a_t = _table_motion(lab, a_s, first)
-    lab.sc[_STARTED] = 1.0
-    _sensors(lab, a_t)
+    a_t = _table_motion(par, sst, sc, a_s, first)
+    sc[_STARTED] = 1.0
+    _sensors(par, lab.load, lab.hload, sst, sc, lab.rng, lab.truth, lab.meas, a_t)
     return status.OK
 
 
