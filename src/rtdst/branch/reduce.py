@@ -1014,12 +1014,12 @@ class ReducedSoil:
     @property
     def ranking(self) -> np.ndarray:
         """Mode indices by decreasing participation (the paper's ranking, §3.3.2)."""
-        return np.argsort(-self.participation, kind="stable")
+        return SoilModes.of(self).ranking
 
     @property
     def cumulative(self) -> np.ndarray:
         """Cumulative participation in ranking order; the last value is the retained total."""
-        return np.cumsum(self.participation[self.ranking])
+        return SoilModes.of(self).cumulative
 
     def mode_table(self) -> list[dict[str, Any]]:
         """Rows (rank, index, frequency, ratio, cumulative, static) in ranking order."""
