@@ -125,7 +125,7 @@ def newton_buildings(soil_rhs: np.ndarray, ug: np.ndarray, coef: np.ndarray, tol
     (floor forces) are committed and ``work[2]``/``work[3]`` hold drift/shear.
     """
     ub, vb, ab, plastic, work, kmat = st
-    bm, bc = b.m, b.c
+    bm, bc, bplat, bstart, bk1, bfy, balpha = b.m, b.c, b.plat, b.start, b.k1, b.fy, b.alpha
     nb = ub.size
     u = work[0]
     rhs = work[1]
@@ -139,7 +139,7 @@ def newton_buildings(soil_rhs: np.ndarray, ug: np.ndarray, coef: np.ndarray, tol
     fprev = work[9]
     af = coef[AF]
     for i in range(nb):
-        rhs[i] = (bm[i] * (mass_history(ub[i], vb[i], ab[i], coef) - ug[b.plat[i]])
+        rhs[i] = (bm[i] * (mass_history(ub[i], vb[i], ab[i], coef) - ug[bplat[i]])
                   + soil_rhs[i] - af * fprev[i])
         u[i] = ub[i]
     for i in range(nb):
@@ -149,8 +149,7 @@ def newton_buildings(soil_rhs: np.ndarray, ug: np.ndarray, coef: np.ndarray, tol
         rhs[i] += s
     iterations = 0
     while True:
-        storey_forces(u, b.start, b.k1, b.fy, b.alpha, plastic, drift, shear, tangent, ptrial,
-                      fint)
+        storey_forces(u, bstart, bk1, bfy, balpha, plastic, drift, shear, tangent, ptrial, fint)
         rnorm = 0.0
         scale = 0.0
         finite = True
@@ -172,7 +171,7 @@ def newton_buildings(soil_rhs: np.ndarray, ug: np.ndarray, coef: np.ndarray, tol
             for k in range(nb):
                 kmat[i, k] = slin[i, k]
             du[i] = res[i]
-        add_storey_tangent(kmat, tangent, b.start)
+        add_storey_tangent(kmat, tangent, bstart)
         solve_dense(kmat, du)
         for i in range(nb):
             u[i] += du[i]
@@ -226,6 +225,7 @@ def run_reduced(n0: int, n1: int, coef: np.ndarray, tol: float, max_iter: int,
     ub, vb, ab = st.u, st.v, st.a
     pt, gt, mbb, bb, tread, kt = soil
     work = st.work
+    rec_u, rec_a, rec_drift, rec_shear, rec_plat, rec_us, rec_vs, rec_vb = out
     ns = us.size
     nb = ub.size
     nx = xs.size
@@ -263,16 +263,16 @@ def run_reduced(n0: int, n1: int, coef: np.ndarray, tol: float, max_iter: int,
             vs[i], as_[i] = corrector(y[i], us[i], vs[i], as_[i], coef)
             us[i] = y[i]
         ug = ug_all[n + 1]
-        _gemv(bb, as_, out.a[n + 1])
+        _gemv(bb, as_, rec_a[n + 1])
         for i in range(nb):
-            out.a[n + 1, i] += ug[bplat[i]] + ab[i]
-            out.u[n + 1, i] = ub[i]
-            out.drift[n + 1, i] = work[2, i]
-            out.shear[n + 1, i] = work[3, i]
-        _gemv(tread, us, out.plat[n + 1])
-        if out.us.shape[0] > 0:
+            rec_a[n + 1, i] += ug[bplat[i]] + ab[i]
+            rec_u[n + 1, i] = ub[i]
+            rec_drift[n + 1, i] = work[2, i]
+            rec_shear[n + 1, i] = work[3, i]
+        _gemv(tread, us, rec_plat[n + 1])
+        if rec_us.shape[0] > 0:
             for i in range(ns):
-                out.us[n + 1, i] = us[i]
-                out.vs[n + 1, i] = vs[i]
+                rec_us[n + 1, i] = us[i]
+                rec_vs[n + 1, i] = vs[i]
             for i in range(nb):
-                out.vb[n + 1, i] = vb[i]
+                rec_vb[n + 1, i] = vb[i]
