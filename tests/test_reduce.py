@@ -344,6 +344,14 @@ class FakeSoil:
         self.K, self.M, self.C_boundary, self.P = b.K, b.M, b.C_side, b.P
         self.x_influence = b.r
         self.total_x_mass = float(b.M_full.diagonal()[::2].sum())
+        # the structured mesh the mode section is cut from (unit spacing: index = coordinate)
+        self.n_nodes = b.coords.shape[0]
+        self.node_grid = np.rint(b.coords).astype(np.int64)
+        self.length, self.depth = (float(v) for v in b.coords.max(axis=0))
+        self.width = 1.0
+
+    def expand(self, u: np.ndarray) -> np.ndarray:
+        return (self.P @ u).reshape((self.n_nodes, self.dimension, *np.shape(u)[1:]))
 
     def mass_x_rows(self, phi: np.ndarray) -> np.ndarray:
         return (self.blk.M_full @ (self.P @ phi))[::2]
@@ -431,6 +439,11 @@ def test_cache_hit_does_not_recompute(fake_fe, monkeypatch, tmp_path) -> None:
     np.testing.assert_array_equal(second.readout["P2"], first.readout["P2"])
     np.testing.assert_array_equal(second.candidates.ratio, first.candidates.ratio)
     assert second.rayleigh == first.rayleigh and second.mode_table() == first.mode_table()
+    # the report's mode section travels with the reduction (design §10.8)
+    assert first.section is not None and second.section.where == first.section.where
+    for name, value in first.section.arrays().items():
+        np.testing.assert_array_equal(second.section.arrays()[name], value, err_msg=name)
+    assert first.section.quads.shape == (12 * 6, 4)             # the 12 m × 6 m unit block
 
 
 def test_cache_key_follows_the_soil() -> None:
