@@ -1,12 +1,15 @@
 """Per-call cost of the Python calls in one loop step (design §10.7).
 
-    .venv/bin/python bench/bench_step_calls.py [--modes 14 200] [--json PATH]
+    .venv/bin/python bench/bench_step_calls.py [--modes 14 200] [--clock wall|cpu] [--json PATH]
 
 The paper's 3-D system (soil padded to ``--modes``, as in ``bench_test_loop.py``), the
 virtual lab, polynomial compensation, real time off. Each step is timed call by call —
 ``lab.command`` (limit check and the virtual lab's kernel), ``lab.measure`` with its
 validation, the loop kernel, the storey-shear copy — then a second run times
-``PartitionedTest.step`` whole. Medians in µs. Runs on older trees too (``PYTHONPATH``).
+``PartitionedTest.step`` whole. Medians in µs of wall time (``time.perf_counter_ns``) or of
+the calling thread's CPU time (``--clock cpu``, ``time.thread_time_ns``: another process's
+load on a shared machine does not count, cache and core sharing still do; each reading costs
+~0.3 µs). Runs on older trees too (``PYTHONPATH``).
 """
 
 from __future__ import annotations
@@ -47,12 +50,11 @@ def _kernel_call(test):
     return lambda k, buf: kernel(k, buf, *args)
 
 
-def measure(model, exc, cfg) -> dict[str, float]:
+def measure(model, exc, cfg, clock) -> dict[str, float]:
     test, lab = _test(model, exc, cfg)
     n = test.n_steps
     call = _kernel_call(test)
     cmd = test._live.cmd if hasattr(test, "_live") else test._arrays["cmd"]
-    clock = time.perf_counter_ns
     t = np.zeros((n, 5))
     gc.disable()
     try:
@@ -88,14 +90,16 @@ def measure(model, exc, cfg) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--modes", type=int, nargs="*", default=[14, 200])
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
     cfg = with_overrides(paper_config(), {"test.compensation.method": "polynomial"})
     model = build(cfg)
     exc = excitation_for(model)
-    out: dict[str, object] = {"machine": machine(), "median_us": {}}
+    clock = time.thread_time_ns if args.clock == "cpu" else time.perf_counter_ns
+    out: dict[str, object] = {"machine": machine(), "clock": args.clock, "median_us": {}}
     for m in args.modes:
-        r = measure(padded_model(model, m), exc, cfg)
+        r = measure(padded_model(model, m), exc, cfg, clock)
         out["median_us"][str(m)] = r
         print(f"{m:5d} modes: " + ", ".join(f"{k} {v:.2f}" for k, v in r.items()) + " µs")
     write_json(out, args.json)
