@@ -1,26 +1,41 @@
 """Benchmark the network lab over loopback (design §11.6).
 
     .venv/bin/python bench/bench_network.py [--json bench/results/network.json]
-        [--seconds 20] [--duration SECONDS_OF_RECORD] [--no-test] [--no-ping] [--budget 3]
+        [--seconds 10] [--rounds 2] [--sched default,pinned-fifo] [--old-src DIR]
+        [--duration SECONDS_OF_RECORD] [--no-test] [--no-ping] [--budget 3]
 
-1. Round trip at 1024 Hz (``rtdst lab ping``: trial + getDaq, reply) over TCP and UDP
-   against ``rtdst lab serve --lab virtual`` (real time, controller 2048 Hz) in another
-   process: median, p99, p99.9, max. Goal p99.9 ≤ 200 µs (TCP), ≤ 150 µs (UDP).
-2. The full El Centro test (paper system) in real time at 1024 Hz over loopback TCP with the
-   lab in another process (watchdog budget ``--budget``, default 3 loop periods): completed
-   or not, overruns, the link's round trips, the lab side's late updates and watchdog
-   events. (The ping runs use a budget of 1000 periods: they measure latency, not safety.)
+Every measurement runs in child processes (client and server), each preceded by a bare busy
+loop of the same length in this process (the gaps between successive clock reads: the
+machine's own stalls in the same minute — the machine is a 2-core VM shared by other
+engineers, so figures are only comparable with that baseline):
 
-Each is preceded by a bare busy loop of the same length (the gaps between successive
-clock reads: the machine's own stalls in the same minute) — the machine is a 2-core VM
-shared by five engineers, so figures are only comparable with that baseline.
+1. **floor**: a bare Python ping-pong over loopback (plain ``socket`` + ``struct``, both
+   processes, the SimApp message sizes: three 2 KiB messages out, one back, at 1024 Hz) —
+   what any Python client/server pair costs on this machine.
+2. **round trip** at 1024 Hz (``rtdst lab ping``: commit + trial + getDaq, reply) over TCP
+   and UDP against ``rtdst lab serve --lab virtual`` (real time, controller 2048 Hz) in
+   another process: median, p99, p99.9, max, late replies. Goal p99.9 ≤ 200 µs (TCP),
+   ≤ 150 µs (UDP). (Watchdog budget 1000 periods: latency, not safety.)
+3. **El Centro** (paper system, full record) in real time at 1024 Hz over loopback TCP with
+   the lab in another process (watchdog budget ``--budget``, default 3 loop periods):
+   completed or not, overruns, round trips, the lab side's late updates and watchdog events.
+
+``--old-src DIR`` (e.g. ``git archive main src | tar -x -C DIR``) runs every measurement
+with that code too, alternating old and new in each round. ``--sched`` lists the scheduling
+set-ups: ``default`` (the OS's), ``pinned`` (client on CPU 0, server on CPU 1), ``shared``
+(both on CPU 1), ``fifo`` (``SCHED_FIFO`` where the OS allows it: client 50, server 51 so
+that the lab's controller ticks preempt the client), and combinations (``pinned-fifo``,
+``shared-fifo``); what was granted is recorded with every figure.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import select
+import socket
+import struct
 import subprocess
 import sys
 import tempfile
@@ -31,16 +46,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _common import machine, write_json
-from rtdst.config import paper_config, with_overrides
-from rtdst.lab.network import NetworkLab, ping
-from rtdst.realtime.executive import timing_stats
-from rtdst.results import attr_flag, open_result
-from rtdst.workflow import build, excitation_for, run_test
 
 RTDST = Path(sys.executable).with_name("rtdst")
 RATE = 1024.0
+MESSAGE = 8 * 256  # SimApp's default dataSize of float64
+FIFO_PRIORITY = 50
+CPUS = {"client": 0, "server": 1}
 
 
+# ------------------------------------------------------------------ machine baseline
 def busy_loop_gaps(seconds: float) -> dict[str, float]:
     """Gaps (µs) between successive clock reads of a bare spin loop over ``seconds``."""
     perf = time.perf_counter_ns
@@ -56,18 +70,142 @@ def busy_loop_gaps(seconds: float) -> dict[str, float]:
     return {"seconds": seconds, "max_gap_us": float(g.max()),
             "gaps_over_100us": int(np.count_nonzero(g > 100)),
             "gaps_over_1ms": int(np.count_nonzero(g > 1000)),
-            "gaps_over_5ms": int(np.count_nonzero(g > 5000))}
+            "gaps_over_3ms": int(np.count_nonzero(g > 3000)),
+            "load_average": os.getloadavg()}
 
 
-def start_server(config: Path, records: Path, *args: str) -> tuple[subprocess.Popen, str]:
+def stats(values_us: np.ndarray) -> dict[str, float]:
+    v = np.asarray(values_us, float)
+    q = np.percentile(v, [50.0, 99.0, 99.9]) if v.size else [np.nan] * 3
+    return {"median": float(q[0]), "p99": float(q[1]), "p999": float(q[2]),
+            "max": float(v.max()) if v.size else np.nan}
+
+
+# ------------------------------------------------------------------ scheduling
+def claim(role: str, sched: str, pid: int = 0) -> str:
+    """Pin ``pid`` (0: this process) and/or make it SCHED_FIFO as ``sched`` says; returns
+    what was granted."""
+    parts = []
+    if "pinned" in sched or "shared" in sched:
+        cpu = CPUS[role] if "pinned" in sched else CPUS["server"]
+        try:
+            os.sched_setaffinity(pid, {cpu})
+            parts.append(f"cpu {cpu}")
+        except OSError as exc:
+            parts.append(f"cpu refused ({exc})")
+    if "fifo" in sched:
+        priority = FIFO_PRIORITY + (role == "server")  # the lab's ticks preempt the client
+        try:
+            os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
+            parts.append(f"SCHED_FIFO {priority}")
+        except OSError as exc:
+            parts.append(f"SCHED_FIFO refused ({exc})")
+    return ", ".join(parts) or "default"
+
+
+# ------------------------------------------------------------------ 1. the floor
+def floor_server(udp: bool, ready_fd: int) -> None:
+    """Echo: three messages in, one back, until the client goes (plain socket)."""
+    out = bytes(MESSAGE)
+    if udp:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        os.write(ready_fd, struct.pack("<i", s.getsockname()[1]))
+        buf = bytearray(MESSAGE + 1)
+        while True:
+            n, peer = s.recvfrom_into(buf)
+            if n != MESSAGE:
+                return
+            if buf[0] == 6:
+                s.sendto(out, peer)
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(1)
+    os.write(ready_fd, struct.pack("<i", listener.getsockname()[1]))
+    conn, _ = listener.accept()
+    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    buf = bytearray(3 * MESSAGE)
+    view = memoryview(buf)
+    while True:
+        got = 0
+        while got < 3 * MESSAGE:
+            n = conn.recv_into(view[got:], 3 * MESSAGE - got)
+            if n == 0:
+                return
+            got += n
+        conn.sendall(out)
+
+
+def floor_client(udp: bool, port: int, count: int) -> np.ndarray:
+    """``count`` paced round trips at 1024 Hz (sleep, then spin the last 0.3 ms)."""
+    if udp:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.connect(("127.0.0.1", port))
+    else:
+        s = socket.create_connection(("127.0.0.1", port))
+        s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    burst = bytearray(3 * MESSAGE)
+    burst[2 * MESSAGE] = 6
+    out = memoryview(burst)
+    parts = [out[i * MESSAGE:(i + 1) * MESSAGE] for i in range(3)]
+    reply = memoryview(bytearray(MESSAGE))
+    rtt = np.zeros(count)
+    perf = time.perf_counter_ns
+    period = 1e9 / RATE
+    t0 = perf() + 2_000_000
+    for k in range(count):
+        deadline = t0 + int(k * period)
+        left = deadline - perf()
+        if left > 300_000:
+            time.sleep((left - 300_000) * 1e-9)
+        while perf() < deadline:
+            pass
+        a = perf()
+        if udp:
+            for p in parts:
+                s.send(p)
+            s.recv_into(reply)
+        else:
+            s.sendall(out)
+            got = 0
+            while got < MESSAGE:
+                got += s.recv_into(reply[got:], MESSAGE - got)
+        rtt[k] = (perf() - a) * 1e-3
+    if udp:
+        s.send(b"x")
+    s.close()
+    return rtt
+
+
+def child_floor(transport: str, seconds: float, sched: str) -> dict[str, object]:
+    udp = transport == "udp"
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the server process
+        os.close(r)
+        claim("server", sched)
+        floor_server(udp, w)
+        os._exit(0)
+    os.close(w)
+    port = struct.unpack("<i", os.read(r, 4))[0]
+    granted = claim("client", sched)
+    rtt = floor_client(udp, port, int(seconds * RATE))
+    os.waitpid(pid, 0)
+    return {"round_trip_us": stats(rtt), "count": int(rtt.size), "scheduling": granted}
+
+
+# ------------------------------------------------------------------ 2./3. rtdst
+def start_server(config: Path, records: Path, env: dict, sched: str,
+                 *args: str) -> tuple[subprocess.Popen, str, str]:
     records.mkdir(parents=True, exist_ok=True)
     proc = subprocess.Popen([str(RTDST), "lab", "serve", str(config), "--port", "0",
                              "--records", str(records), *args], stdout=subprocess.PIPE,
-                            stderr=(records / "server.log").open("w"), text=True)
-    if not select.select([proc.stdout], [], [], 120)[0]:
+                            stderr=(records / "server.log").open("w"), text=True, env=env)
+    if not select.select([proc.stdout], [], [], 180)[0]:
         proc.kill()
         raise RuntimeError("the lab server did not start")
-    return proc, proc.stdout.readline().split()[-1]
+    url = proc.stdout.readline().split()[-1]
+    return proc, url, claim("server", sched, proc.pid)
 
 
 def stop(proc: subprocess.Popen) -> None:
@@ -78,86 +216,208 @@ def stop(proc: subprocess.Popen) -> None:
         proc.kill()
 
 
+def _warm(url: str, cfg, records: Path) -> None:
+    """One short session first (every kernel compiled and cached on both sides), and its
+    record written before the measured session starts."""
+    from rtdst.lab.network import ping
+
+    ping(url, 4, cfg.test.network.model_copy(update={"timeout_ms": 120e3}), count=200,
+         rate_hz=RATE)
+    end = time.monotonic() + 60
+    while not list(records.glob("session-*.nc")) and time.monotonic() < end:
+        time.sleep(0.05)
+
+
+def child_ping(transport: str, seconds: float, sched: str, work: Path) -> dict[str, object]:
+    from rtdst.config import dumps_config, paper_config
+    from rtdst.lab.network import ping
+
+    cfg = paper_config()
+    config = work / "paper.toml"
+    config.write_text(dumps_config(cfg))
+    proc, url, server_sched = start_server(config, work / transport, dict(os.environ), sched,
+                                           "--budget", "1000",
+                                           *(["--udp"] if transport == "udp" else []))
+    try:
+        _warm(url, cfg, work / transport)
+        granted = claim("client", sched)
+        r = ping(url, 4, cfg.test.network, count=int(seconds * RATE), rate_hz=RATE)
+    finally:
+        stop(proc)
+    sessions = sorted((work / transport).glob("session-*.nc"))
+    lab = _lab_side(sessions[-1]) if sessions else {}
+    return {"round_trip_us": r["round_trip_us"], "count": r["round_trips"],
+            "late_replies": r["late_replies"], "stopped_because": r["stopped_because"],
+            "lateness_us": r["lateness_us"], "scheduling": {"client": granted,
+                                                            "server": server_sched},
+            "lab_side": lab}
+
+
+def _lab_side(path: Path) -> dict[str, object]:
+    from rtdst.results import open_result
+
+    a = open_result(path).attrs
+    return {"late_updates": int(a["late_updates"]), "watchdog": json.loads(a["watchdog"]),
+            "controller_overruns": int(a["controller_overruns"]),
+            "stopped_because": a["stopped_because"]}
+
+
+def child_test(sched: str, work: Path, duration: float | None,
+               budget: float) -> dict[str, object]:
+    from rtdst.config import dumps_config, paper_config, with_overrides
+    from rtdst.lab.network import NetworkLab
+    from rtdst.workflow import build, excitation_for, run_test
+
+    over = {"ground_motion.duration": duration} if duration else {}
+    cfg = with_overrides(paper_config(), {**over, "test.max_overruns": 10**9})
+    config = work / "paper.toml"
+    config.write_text(dumps_config(cfg))
+    model = build(cfg)
+    exc = excitation_for(model)
+    proc, url, server_sched = start_server(config, work / "test", dict(os.environ), sched,
+                                           "--budget", str(budget))
+    try:
+        _warm(url, cfg, work / "test")
+        granted = claim("client", sched.replace("fifo", ""))  # the loop claims FIFO itself
+        ds = run_test(model, exc, realtime=True, lab=NetworkLab(cfg.test.network, url=url),
+                      rt_priority=FIFO_PRIORITY if "fifo" in sched else None)
+        end = time.monotonic() + 60  # the lab side ramps down, then writes its record
+        while (len(list((work / "test").glob("session-*.nc"))) < 2
+               and time.monotonic() < end):
+            time.sleep(0.1)
+    finally:
+        stop(proc)
+    timing = json.loads(ds.attrs["timing"])
+    lab = _lab_side(sorted((work / "test").glob("session-*.nc"))[-1])
+    return {"steps": timing["steps"], "of": int(exc.time.size),
+            "watchdog_budget_periods": budget,
+            "completed": bool(int(ds.attrs["completed"])),
+            "stopped_because": ds.attrs["stopped_because"],
+            "overruns": timing["overruns"], "compute_us": timing["compute_us"],
+            "lateness_us": timing["lateness_us"],
+            "link_round_trip_us": timing["link"]["round_trip_us"],
+            "late_replies": timing["link"]["late_replies"], "lab_side": lab,
+            "notes": timing.get("notes"),
+            "scheduling": {"client": granted + (f", SCHED_FIFO {FIFO_PRIORITY} (loop)"
+                                                if "fifo" in sched else ""),
+                           "server": server_sched}}
+
+
+# ------------------------------------------------------------------ driver
+def run_child(kind: str, args: list[str], src: Path | None, seconds: float) -> dict:
+    """One measurement in a child process (``src``: the code to run), next to a busy loop
+    of ``seconds`` in this process just before it."""
+    base = busy_loop_gaps(seconds)
+    env = dict(os.environ)
+    if src is not None:
+        env["PYTHONPATH"] = str(src)
+    out = subprocess.run([sys.executable, __file__, "--child", kind, *args], env=env,
+                         capture_output=True, text=True, timeout=3600)
+    if out.returncode:
+        return {"error": out.stderr[-2000:], "busy_loop_baseline": base}
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    result["busy_loop_baseline"] = base
+    return result
+
+
+def line(name: str, r: dict) -> str:
+    if "error" in r:
+        return f"{name}: FAILED {r['error'].splitlines()[-1] if r['error'] else ''}"
+    b = r["busy_loop_baseline"]
+    base = (f"| busy loop: max gap {b['max_gap_us']:.0f} µs, {b['gaps_over_100us']} > 100 µs, "
+            f"{b['gaps_over_1ms']} > 1 ms, load {b['load_average'][0]:.1f}")
+    if "steps" in r:
+        lab = r["lab_side"]
+        return (f"{name}: {r['steps']}/{r['of']} steps, completed {r['completed']}, overruns "
+                f"{r['overruns']}, lab late updates {lab['late_updates']}, watchdog "
+                f"{len(lab['watchdog'])}, round trip p99.9 "
+                f"{r['link_round_trip_us']['p999']:.0f} µs {base}")
+    rt = r["round_trip_us"]
+    lab = r.get("lab_side", {})
+    extra = (f", lab late {lab.get('late_updates')}, ctrl overruns "
+             f"{lab.get('controller_overruns')}" if lab else "")
+    return (f"{name}: median {rt['median']:.1f} µs, p99 {rt['p99']:.1f}, p99.9 "
+            f"{rt['p999']:.1f}, max {rt['max']:.0f}{extra} {base}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, default=Path("bench/results/network.json"))
-    parser.add_argument("--seconds", type=float, default=20.0, help="of each ping run")
+    parser.add_argument("--seconds", type=float, default=10.0, help="of each ping run")
+    parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--sched", default="default,pinned-fifo")
+    parser.add_argument("--old-src", type=Path, default=None, help="code to compare with")
     parser.add_argument("--duration", type=float, default=None, help="s of record (test)")
     parser.add_argument("--no-test", action="store_true", help="round trips only")
     parser.add_argument("--no-ping", action="store_true", help="the El Centro test only")
+    parser.add_argument("--no-floor", action="store_true", help="no bare ping-pong")
     parser.add_argument("--budget", type=float, default=3.0,
                         help="watchdog budget of the test's lab server, loop periods")
+    parser.add_argument("--child", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("child_args", nargs="*", help=argparse.SUPPRESS)
     args = parser.parse_args()
-    out: dict[str, object] = {"machine": machine(),
-                              "note": "2-core VM shared by five engineers during the run; "
-                                      "compare with the busy-loop baseline of the same minute"}
-    work = Path(tempfile.mkdtemp(prefix="rtdst-bench-net-"))
-    over = {"ground_motion.duration": args.duration} if args.duration else {}
-    cfg = with_overrides(paper_config(), {**over, "test.max_overruns": 10**9})
-    config = work / "paper.toml"
-    from rtdst.config import dumps_config
-
-    config.write_text(dumps_config(cfg))
-    count = int(args.seconds * RATE)
-    for transport in () if args.no_ping else ("tcp", "udp"):
-        # latency, not safety: a watchdog budget of 1000 periods keeps the link up through
-        # the machine's stalls so that the whole distribution is measured
-        proc, url = start_server(config, work / transport, "--budget", "1000",
-                                 *(["--udp"] if transport == "udp" else []))
-        try:
-            base = busy_loop_gaps(args.seconds)
-            r = ping(url, 4, cfg.test.network, count=count, rate_hz=RATE)
-        finally:
-            stop(proc)
-        rt = r["round_trip_us"]
-        goal = 200.0 if transport == "tcp" else 150.0
-        out[f"round_trip_{transport}"] = {"round_trip_us": rt, "count": r["round_trips"],
-                                          "stopped_because": r["stopped_because"],
-                                          "late_replies": r["late_replies"],
-                                          "goal_p999_us": goal,
-                                          "goal_met": bool(rt["p999"] <= goal),
-                                          "busy_loop_baseline": base}
-        print(f"{transport}: {r['round_trips']} round trips at {RATE:g} Hz: median "
-              f"{rt['median']:.1f} µs, p99 {rt['p99']:.1f}, p99.9 {rt['p999']:.1f} (goal "
-              f"{goal:g}), max {rt['max']:.1f}; busy loop alone: max gap "
-              f"{base['max_gap_us']:.0f} µs, {base['gaps_over_100us']} gaps > 100 µs")
+    if args.child:
+        a = args.child_args
+        work = Path(tempfile.mkdtemp(prefix="rtdst-bench-net-"))
+        if args.child == "floor":
+            out = child_floor(a[0], float(a[1]), a[2])
+        elif args.child == "ping":
+            out = child_ping(a[0], float(a[1]), a[2], work)
+        else:
+            out = child_test(a[0], work, float(a[1]) or None, float(a[2]))
+        print(json.dumps(out))
+        return
+    codes = [("new", None)] + ([("old", args.old_src.resolve())] if args.old_src else [])
+    report: dict[str, object] = {
+        "machine": machine(), "rate_hz": RATE, "seconds": args.seconds,
+        "note": "2-core VM shared by other engineers during the run; compare each figure "
+                "with the busy-loop baseline measured just before it",
+        "scheduling_setups": {"pinned": CPUS, "fifo_priority": FIFO_PRIORITY},
+        "codes": {name: str(src) if src else "this tree" for name, src in codes},
+        "goal_p999_us": {"tcp": 200.0, "udp": 150.0}, "runs": []}
+    runs: list[dict] = report["runs"]
+    scheds = args.sched.split(",")
+    for rnd in range(args.rounds):
+        for sched in scheds:
+            if not args.no_floor:
+                for transport in ("tcp", "udp"):
+                    r = run_child("floor", [transport, str(args.seconds), sched], None,
+                                  args.seconds)
+                    runs.append({"kind": "floor", "code": "bare socket + struct",
+                                 "transport": transport, "sched": sched, "round": rnd, **r})
+                    print(line(f"[{rnd}] floor {transport} {sched}", r), flush=True)
+            if args.no_ping:
+                continue
+            for transport in ("tcp", "udp"):
+                for name, src in codes:
+                    r = run_child("ping", [transport, str(args.seconds), sched], src,
+                                  args.seconds)
+                    runs.append({"kind": "ping", "code": name, "transport": transport,
+                                 "sched": sched, "round": rnd, **r})
+                    print(line(f"[{rnd}] ping {transport} {name} {sched}", r), flush=True)
     if not args.no_test:
-        model = build(cfg)
-        exc = excitation_for(model)
-        seconds = exc.time.size / RATE
-        proc, url = start_server(config, work / "test", "--budget", str(args.budget))
-        try:
-            base = busy_loop_gaps(seconds)
-            ds = run_test(model, exc, realtime=True,
-                          lab=NetworkLab(cfg.test.network, url=url))
-            end = time.monotonic() + 60  # the lab side ramps down, then writes its record
-            while not list((work / "test").glob("session-*.nc")) and time.monotonic() < end:
-                time.sleep(0.1)
-        finally:
-            stop(proc)
-        timing = json.loads(ds.attrs["timing"])
-        lab_side = open_result(sorted((work / "test").glob("session-*.nc"))[-1]).attrs
-        result = {"steps": timing["steps"], "of": int(exc.time.size),
-                  "watchdog_budget_periods": args.budget,
-                  "completed": attr_flag(ds, "completed"),
-                  "stopped_because": ds.attrs["stopped_because"],
-                  "overruns": timing["overruns"], "compute_us": timing["compute_us"],
-                  "lateness_us": timing["lateness_us"],
-                  "link_round_trip_us": timing["link"]["round_trip_us"],
-                  "late_replies": timing["link"]["late_replies"],
-                  "lab_late_updates": int(lab_side["late_updates"]),
-                  "lab_watchdog": json.loads(lab_side["watchdog"]),
-                  "lab_controller_overruns": int(lab_side["controller_overruns"]),
-                  "lab_stopped_because": lab_side["stopped_because"],
-                  "busy_loop_baseline": base,
-                  "step_compute_p999_us": timing_stats(ds["step_compute_us"].values)["p999"]}
-        out["el_centro_realtime_tcp"] = result
-        print(f"El Centro, real time {RATE:g} Hz over TCP, lab in another process: "
-              f"{result['steps']}/{result['of']} steps, {result['stopped_because']}; "
-              f"overruns {result['overruns']}, lab late updates {result['lab_late_updates']}, "
-              f"round trip p99.9 {result['link_round_trip_us']['p999']:.1f} µs; busy loop "
-              f"alone: {base['gaps_over_1ms']} gaps > 1 ms, max {base['max_gap_us']:.0f} µs")
-    write_json(out, args.json)
+        seconds = args.duration or 31929 / RATE
+        for sched in scheds:
+            for name, src in codes:
+                r = run_child("test", [sched, str(args.duration or 0), str(args.budget)],
+                              src, seconds)
+                runs.append({"kind": "el_centro_realtime_tcp", "code": name, "sched": sched,
+                             **r})
+                print(line(f"El Centro real time TCP {name} {sched}", r), flush=True)
+    report["summary"] = _summary(runs)
+    write_json(report, args.json)
+
+
+def _summary(runs: list[dict]) -> dict[str, object]:
+    """Per (kind, code, transport, sched): the median over rounds of each percentile."""
+    groups: dict[str, list[dict]] = {}
+    for r in runs:
+        if "round_trip_us" in r:
+            key = f"{r['kind']} {r['code']} {r['transport']} {r['sched']}"
+            groups.setdefault(key, []).append(r["round_trip_us"])
+    return {k: {q: float(np.median([g[q] for g in v])) for q in ("median", "p99", "p999",
+                                                                  "max")}
+            for k, v in groups.items()}
 
 
 if __name__ == "__main__":

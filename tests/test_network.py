@@ -316,6 +316,42 @@ def test_client_against_an_independent_peer_server(udp):
     assert peer.messages[3][1:5] == trials[0][1:5]
 
 
+def test_the_table_reference_sent_is_the_band_limited_motion_the_limits_check():
+    """With the table's high-pass (0.5 Hz) the disp/vel references sent with each command
+    are the limits' reference motion (``Lab.reference``, to round-off), and for a constant
+    command ``c`` from rest they follow the closed-form step response of
+    ``x'' + √2 ω x' + ω² x = c`` (ζ = 1/√2; trapezoid at ω·dt = 0.031: ≤ 1e-3 of the
+    static displacement ``c/ω²``) — bounded, where the plain double integral grows as
+    ``c t²/2`` (here 50 m after 10 s)."""
+    from rtdst.config.schema import NetworkLabConfig
+    from rtdst.lab.base import TableLimits
+
+    peer = PeerServer()
+    peer.start()
+    lab = NetworkLab(NetworkLabConfig(url=f"tcp://{HOST}:{peer.port}"))
+    dt, n, c, f = 0.01, 1000, 1.0, 0.5
+    lab.open(LabSetup(dt, 4, n, limits=TableLimits(high_pass=f)))
+    reference = []
+    for k in range(n):
+        lab.command(k, c)
+        reference.append(lab.reference)
+    lab.close()
+    peer.join(5)
+    assert peer.error is None
+    trials = np.array([m[1:3] for m in peer.messages if m[0] == SET_TRIAL])
+    ref = np.array(reference)
+    np.testing.assert_allclose(trials[:, 0], ref[:, 2], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(trials[:, 1], ref[:, 1], rtol=1e-12, atol=1e-15)
+    w = 2 * np.pi * f
+    z = 1 / np.sqrt(2)
+    wd = w * np.sqrt(1 - z * z)
+    t = np.arange(n) * dt
+    x = c / w**2 * (1 - np.exp(-z * w * t) * (np.cos(wd * t) + z / np.sqrt(1 - z * z)
+                                                * np.sin(wd * t)))
+    np.testing.assert_allclose(trials[:, 0], x, atol=1e-3 * c / w**2)
+    assert abs(trials[-1, 0] - c / w**2) < 1e-3 * c / w**2
+
+
 @pytest.mark.parametrize("fault, error, match", [
     ("close", LinkLost, r"closed the connection.* at step 2"),
     ("nan", InvalidMeasurement, "non-finite measurement at step 1"),
@@ -530,3 +566,13 @@ def test_a_user_lab_named_module_colon_factory(small):
 
 def _not_a_lab(cfg, building) -> str:
     return "a lab"
+
+
+def test_scheduling_claims_fall_back_and_say_what_was_granted():
+    """A CPU the machine has not is refused and said so; nothing asked: the OS's default."""
+    from rtdst.lab.network.server import claim_scheduling
+
+    before = os.sched_getaffinity(0)
+    assert "refused" in claim_scheduling(4096, None)
+    assert os.sched_getaffinity(0) == before
+    assert claim_scheduling(None, None).startswith("default (cpus ")

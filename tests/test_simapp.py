@@ -85,6 +85,24 @@ def test_layout_ctrl_after_the_action_daq_from_zero():
     assert frame.action() == 3
 
 
+def test_frames_in_one_buffer_are_consecutive_messages():
+    """Slots of one buffer (the client's one send per step, the server's inbox) are the
+    messages back to back on the wire, written in place."""
+    sizes = Sizes((1, 0, 1, 0, 0), (2, 0, 0, 0, 0), 4)
+    buffer = bytearray(3 * sizes.nbytes)
+    frames = [Frame(sizes, buffer, i * sizes.nbytes) for i in range(3)]
+    for i, f in enumerate(frames):
+        f.set_action((Action.COMMIT_STATE, Action.SET_TRIAL_RESPONSE,
+                      Action.GET_DAQ_RESPONSE)[i])
+        f.ctrl["accel"][0] = 10.0 + i
+    assert struct.unpack("<12d", bytes(buffer)) == (5.0, 0.0, 10.0, 0.0, 3.0, 0.0, 11.0,
+                                                    0.0, 6.0, 0.0, 12.0, 0.0)
+    assert [f.action() for f in frames] == [5, 3, 6]
+    assert frames[1].view.nbytes == sizes.nbytes
+    with pytest.raises(ValueError, match="does not fit"):
+        Frame(sizes, buffer, 2 * sizes.nbytes + 8)
+
+
 @pytest.mark.parametrize("value, match", [(3.5, "garbled"), (math.nan, "garbled"),
                                           (math.inf, "garbled"), (42.0, "unknown action 42"),
                                           (0.0, "unknown action 0")])

@@ -63,6 +63,14 @@ def serve(
     = Path("lab-records"),
     max_sessions: Annotated[int | None, typer.Option(
         help="Stop after this many client sessions (default: serve until Ctrl-C).")] = None,
+    cpu: Annotated[int | None, typer.Option(
+        help="Pin the server to this CPU (keep the numerical side on another).")] = None,
+    rt_priority: Annotated[int | None, typer.Option(
+        min=1, max=99, help="SCHED_FIFO priority where the OS allows it (root or "
+                            "CAP_SYS_NICE); refused: ordinary scheduling, logged.")] = None,
+    spin_us: Annotated[float, typer.Option(
+        help="Busy-wait this long before each controller tick instead of sleeping (µs).")]
+    = 0.0,
     set_: SetOpt = None,
 ) -> None:
     """Serve a lab over SimApp: one client at a time, watchdog, a record of every session."""
@@ -79,7 +87,8 @@ def serve(
                                udp=udp, allow=tuple(allow or ()), realtime=realtime,
                                controller_rate=rate, budget_periods=budget,
                                ramp_down=cfg.test.ramp_down, timeout_s=timeout_ms * 1e-3,
-                               record_dir=records, max_sessions=max_sessions)
+                               record_dir=records, max_sessions=max_sessions,
+                               spin_us=spin_us, cpu=cpu, rt_priority=rt_priority)
         lab_from_config(cfg, building, base_dir, lab)  # fail now on a bad --lab
     except (ValueError, LabError) as error:
         fail(str(error))
@@ -96,6 +105,7 @@ def serve(
         bound_host, bound_port = server.bind()
     except OSError as error:
         fail(f"cannot bind {host}:{port}: {error}", exitcodes.BAD_INPUT)
+    server.prepare()
     scheme = "udp" if udp else "tcp"
     mode = (f"real time, controller {options.controller_rate:g} Hz, watchdog {budget:g} loop "
             "periods" if realtime else "lockstep (no clock)")

@@ -2,8 +2,9 @@
 (``[test.network]``, design §11.2).
 
 Both ends resolve the same map for the physical building's ``n`` floors into flat index and
-factor arrays; four small compiled kernels then move numbers between a message and rtdst's
-buffers without allocating:
+factor arrays; small compiled kernels then move numbers between a message and rtdst's
+buffers without allocating (the client's whole step is two of them: :func:`next_trial`,
+:func:`read_reply`):
 
 - ctrl sources (SI): ``[table_displacement, table_velocity, table_acceleration,
   rocking_acceleration, time, 0]``;
@@ -21,7 +22,8 @@ import numpy as np
 from numba import njit
 
 from rtdst.config.schema import NetworkLabConfig
-from rtdst.lab.network.simapp import KINDS, Sizes
+from rtdst.lab.base import reference_step
+from rtdst.lab.network.simapp import KINDS, Action, Sizes
 from rtdst.units import GAL, G
 
 INCH = 0.0254
@@ -37,6 +39,7 @@ UNIT_FACTORS: dict[str, dict[str, float]] = {
 CTRL_SOURCES = ("table_displacement", "table_velocity", "table_acceleration",
                 "rocking_acceleration", "time", "zero")
 PER_FLOOR = frozenset({"floor_displacement", "floor_acceleration", "storey_shear"})
+_COMMIT = float(Action.COMMIT_STATE)
 
 
 @dataclass(frozen=True)
@@ -137,14 +140,41 @@ def fill_daq(values, ext, dest, factor) -> None:
 
 
 @njit(cache=True, nogil=True)
-def copy_head(src, dst) -> None:
-    """``dst[:] = src[:dst.size]`` without making a view (per step)."""
-    for i in range(dst.size):
-        dst[i] = src[i]
+def next_trial(commit, trial, src, motion, limits, code, factor, command, dt, t,
+               first) -> None:
+    """Client, one step in place: ``commit`` ← the previous trial as ``commitState`` (not
+    before the first), the table's reference motion ``motion = [a, v, x]`` advanced by
+    ``command`` through the table's high-pass (:func:`~rtdst.lab.base.reference_step`, the
+    motion the limits check; from rest at the first), then the trial's ctrl entries from
+    ``src = [x, v, command, rocking, t, 0]``."""
+    if first:
+        motion[0] = command
+        motion[1] = 0.0
+        motion[2] = 0.0
+    else:
+        for i in range(1 + code.size):
+            commit[i] = trial[i]
+        commit[0] = _COMMIT
+        motion[0], motion[1], motion[2] = reference_step(limits, motion[0], motion[1],
+                                                         motion[2], command, dt)
+    src[0] = motion[2]
+    src[1] = motion[1]
+    src[2] = command
+    src[4] = t
+    fill_ctrl(trial, src, code, factor)
+
+
+@njit(cache=True, nogil=True)
+def read_reply(values, dest, factor, ext, head) -> None:
+    """Client: :func:`read_daq` into ``ext``, then ``head[:] = ext[:head.size]`` (the
+    :class:`~rtdst.lab.base.Measurement` buffer)."""
+    read_daq(values, dest, factor, ext)
+    for i in range(head.size):
+        head[i] = ext[i]
 
 
 def warmup() -> None:
-    """Compile the four kernels (before any clock runs)."""
+    """Compile the kernels (before any clock runs)."""
     v = np.zeros(8)
     code = np.zeros(1, np.int64)
     f = np.ones(1)
@@ -153,4 +183,6 @@ def warmup() -> None:
     read_ctrl(v, code, f, src)
     read_daq(v, code, f, src)
     fill_daq(v, src, code, f)
-    copy_head(v, src)
+    for first in (True, False):
+        next_trial(v, v.copy(), src, np.zeros(3), np.zeros(6), code, f, 0.0, 1e-3, 0.0, first)
+    read_reply(v, code, f, src, np.zeros(2))

@@ -6,9 +6,12 @@ Per loop step ``k`` one round trip::
                                     ──────────────►  one send (TCP: one segment)
                                     ◄──────────────  daq: floor accelerations, table motion …
 
-The table velocity and displacement sent with the acceleration are its trapezoidal integrals
-(what a displacement-controlled table follows). The reply is mapped into the lab's
-:class:`~rtdst.lab.base.Measurement` through the channel map. Every round trip is timed into a
+The table velocity and displacement sent with the acceleration are the table's reference
+motion: the command through the table's high-pass (``[test.limits] high_pass``), integrated
+by trapezoid — the motion the table makes and the one the limits check (design §11.2; with
+no high-pass, the plain double integral). The three messages are slots of one preallocated
+buffer, written in place by one compiled kernel; the reply is read in place and mapped into
+the lab's :class:`~rtdst.lab.base.Measurement` by another. Every round trip is timed into a
 preallocated array (:meth:`NetworkLab.link_timing`). Once the link is lost, every later call
 fails at once (the lab side's watchdog brings the table down, design §11.4).
 """
@@ -74,20 +77,22 @@ class NetworkLab(Lab):
         except ValueError as exc:
             raise LabError(f"network lab: {exc} (building {setup.building})") from None
         sizes = self.map.sizes
-        self._tx = Frame(sizes)  # setTrialResponse
-        self._get = Frame(sizes)  # getDaqResponse
-        self._commit = Frame(sizes)
-        self._rx = Frame(sizes)
+        nb = sizes.nbytes
+        # one send per step over TCP: [commitState k−1] setTrialResponse k, getDaqResponse,
+        # three slots of one buffer, encoded in place
+        self._burst = bytearray(3 * nb)
+        self._commit = Frame(sizes, self._burst, 0)
+        self._tx = Frame(sizes, self._burst, nb)
+        self._get = Frame(sizes, self._burst, 2 * nb)
         self._get.set_action(Action.GET_DAQ_RESPONSE)
         self._commit.set_action(Action.COMMIT_STATE)
         self._tx.set_action(Action.SET_TRIAL_RESPONSE)
-        nb = sizes.nbytes
-        # one TCP send per step: [commit k−1] trial k, getDaq — slices made once, here
-        self._burst = bytearray(3 * nb)
-        view = memoryview(self._burst)
-        self._slots = (view[:nb], view[nb:2 * nb], view[2 * nb:])
-        self._first_burst = view[nb:]  # trial 0, getDaq (no commit before the first step)
-        self._burst_view = view
+        self._burst_view = memoryview(self._burst)
+        self._first_burst = self._burst_view[nb:]  # trial 0, getDaq (no commit before it)
+        rx = bytearray(nb + 1)  # the spare byte shows an oversized datagram
+        self._rx = Frame(sizes, rx)
+        self._rx_view = memoryview(rx)
+        self._motion = np.zeros(3)
         self._meas = Measurement(setup.n_floors)
         self._ext = np.zeros(self.map.ext_size)
         self._src[:] = 0.0
@@ -119,28 +124,16 @@ class NetworkLab(Lab):
             raise LinkLost(f"network lab: the link to {self.url} is lost (step "
                            f"{self.last_step + 1}); the lab side's watchdog brings its table "
                            "to rest")
-        src = self._src
-        dt = self._dt
-        if self._committed < 0:  # the first command: the table starts at rest
-            src[0] = src[1] = 0.0
-        else:
-            np.copyto(self._commit.values, self._tx.values)  # commitState of step k−1
-            self._commit.values[0] = Action.COMMIT_STATE
-            a0 = src[2]
-            v0 = src[1]
-            src[1] = v0 + 0.5 * dt * (a0 + table_acceleration)
-            src[0] += dt * v0 + 0.25 * dt * dt * (a0 + table_acceleration)
-        src[2] = table_acceleration
-        src[4] = step * dt
         mp = self.map
-        tx = self._tx
-        channels.fill_ctrl(tx.values, src, mp.ctrl_code, mp.ctrl_factor)
+        channels.next_trial(self._commit.values, self._tx.values, self._src, self._motion,
+                            self._limits, mp.ctrl_code, mp.ctrl_factor,
+                            table_acceleration, self._dt, step * self._dt, self._committed < 0)
         nb = mp.sizes.nbytes
         try:
             self.link.check_idle(step)
             t0 = time.perf_counter_ns()
             self._send_step(step, nb)
-            self.link.recv_into(self._rx.view, nb, step)
+            self.link.recv_into(self._rx_view, nb, step)
             rtt = time.perf_counter_ns() - t0
         except LinkLost as exc:
             if self._n_rtt == 0:  # dropped at once: most likely a refused handshake
@@ -161,14 +154,13 @@ class NetworkLab(Lab):
             self._n_rtt += 1
         if rtt > self._period_ns:
             self._late += 1
-        ext = self._ext
-        channels.read_daq(self._rx.values, mp.daq_dest, mp.daq_factor, ext)
-        channels.copy_head(ext, self._meas.buffer)
+        channels.read_reply(self._rx.values, mp.daq_dest, mp.daq_factor, self._ext,
+                            self._meas.buffer)
         self._meas.step = step
 
     def _send_step(self, step: int, nb: int) -> None:
-        """[commitState k−1] setTrialResponse k, getDaqResponse: TCP in one send, UDP one
-        datagram each."""
+        """[commitState k−1] setTrialResponse k, getDaqResponse: TCP in one send (one segment
+        with ``TCP_NODELAY``), UDP one datagram each."""
         link = self.link
         first = self._committed < 0
         self._committed = step
@@ -177,12 +169,7 @@ class NetworkLab(Lab):
                 link.send(self._commit.view, nb)
             link.send(self._tx.view, nb)
             link.send(self._get.view, nb)
-            return
-        commit, trial, get = self._slots
-        commit[:] = self._commit.view
-        trial[:] = self._tx.view
-        get[:] = self._get.view
-        if first:
+        elif first:
             link.send(self._first_burst, 2 * nb)
         else:
             link.send(self._burst_view, 3 * nb)
@@ -237,20 +224,24 @@ class NetworkLab(Lab):
 
 
 def ping(url: str, n_floors: int, config: NetworkLabConfig | None = None, *,
-         count: int = 1000, rate_hz: float = 1024.0) -> dict[str, object]:
+         count: int = 1000, rate_hz: float = 1024.0,
+         rt_priority: int | None = None) -> dict[str, object]:
     """Handshake, then ``count`` round trips with a zero table command at ``rate_hz``
-    (design §11.6): the link's latency and the channel sizes, as a dict."""
+    (design §11.6): the link's latency and the channel sizes, as a dict. ``rt_priority``:
+    the loop under ``SCHED_FIFO`` where allowed (it then sleeps half of each period)."""
     from rtdst.realtime.executive import OverrunPolicy, run_realtime
 
     lab = NetworkLab(config, url=url)
     lab.warmup()
     lab.open(LabSetup(1.0 / rate_hz, n_floors, count))
+    spin_us = 300.0 if rt_priority is None else 0.5e6 / rate_hz
     try:
         outcome = run_realtime(lambda k: lab.command(k, 0.0), count, rate_hz,
-                               overrun=OverrunPolicy(max_overruns=None))
+                               overrun=OverrunPolicy(max_overruns=None), spin_us=spin_us,
+                               rt_priority=rt_priority)
     finally:
         lab.close()
     out = lab.link_timing()
     out.update({"count": count, "rate_hz": rate_hz, "stopped_because": outcome.stopped_because,
-                "lateness_us": timing_stats(outcome.lateness_us)})
+                "lateness_us": timing_stats(outcome.lateness_us), "notes": outcome.notes})
     return out

@@ -4,6 +4,10 @@ TCP is a byte stream (a message is complete when its ``8·dataSize`` bytes are i
 beyond an expected reply are an oversized message); UDP keeps message boundaries (one
 datagram per message, split at 9126 bytes like OpenSees' ``UDP_Socket``), after the one-byte
 hello each way. ``TCP_NODELAY`` is set on every TCP socket (OpenSees leaves it off).
+
+Per step the client's socket is blocking with the kernel's own timeouts (``SO_RCVTIMEO``,
+``SO_SNDTIMEO``): one system call per send and per receive. (A Python socket with a timeout
+polls before every call: two.) Design §11.6.
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ from __future__ import annotations
 import ipaddress
 import select
 import socket
+import struct
 from dataclasses import dataclass
 
 from rtdst.lab.base import LabError, LabTimeout
@@ -69,6 +74,16 @@ def set_nodelay(sock: socket.socket) -> None:
     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 
 
+def set_kernel_timeouts(sock: socket.socket, timeout_s: float) -> None:
+    """Blocking socket whose every send/receive gives up after ``timeout_s`` in the kernel
+    (``EAGAIN``, raised as :class:`BlockingIOError`)."""
+    sock.settimeout(None)
+    us = max(1, round(timeout_s * 1e6))  # a zero timeval would mean "never"
+    tv = struct.pack("@ll", us // 1_000_000, us % 1_000_000)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, tv)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDTIMEO, tv)
+
+
 def udp_chunks(nbytes: int) -> list[tuple[int, int]]:
     """``(start, stop)`` of the datagrams one message of ``nbytes`` travels in."""
     return [(a, min(a + MAX_UDP_DATAGRAM, nbytes)) for a in range(0, nbytes, MAX_UDP_DATAGRAM)]
@@ -101,7 +116,6 @@ class ClientLink:
             else:
                 sock = socket.create_connection((a.host, a.port), timeout=self.timeout_s)
                 set_nodelay(sock)
-                sock.settimeout(self.timeout_s)
         except ConnectionRefusedError:
             raise LinkLost(f"connection refused by {a}: is the lab server running "
                            f"(`rtdst lab serve`) on that port?") from None
@@ -109,6 +123,7 @@ class ClientLink:
             raise LabTimeout(f"answer from {a} to the connection", self.timeout_s) from None
         except OSError as exc:
             raise LinkLost(f"cannot reach the lab at {a}: {exc}") from None
+        set_kernel_timeouts(sock, self.timeout_s)
         self.sock = sock
         self._poll = select.poll()
         self._poll.register(sock, select.POLLIN)
@@ -127,19 +142,23 @@ class ClientLink:
                 sock.sendall(view[:nbytes] if len(view) != nbytes else view)
         except (BrokenPipeError, ConnectionResetError, ConnectionRefusedError) as exc:
             raise LinkLost(f"the lab at {self.address} closed the connection ({exc})") from None
+        except (BlockingIOError, TimeoutError):
+            raise LabTimeout(f"room to send to {self.address}", self.timeout_s) from None
 
     def recv_into(self, view: memoryview, nbytes: int, step: int | None) -> None:
         """Exactly ``nbytes`` into ``view``; raises :class:`LinkLost`, :class:`LabTimeout` or
-        :class:`ProtocolError` (short or oversized datagram)."""
+        :class:`ProtocolError` (short or oversized datagram). Over UDP a ``view`` longer than
+        ``nbytes`` takes a one-datagram message directly (the spare byte shows an oversized
+        one)."""
         sock = self._require()
         try:
             if self.address.udp:
+                if nbytes <= MAX_UDP_DATAGRAM and len(view) > nbytes:
+                    self._datagram(sock.recv_into(view), nbytes, step)
+                    return
                 for a, b in (self._chunks if nbytes > MAX_UDP_DATAGRAM else ((0, nbytes),)):
                     got = sock.recv_into(self._scratch_view)
-                    if got != b - a:
-                        kind = "short" if got < b - a else "oversized"
-                        raise ProtocolError(f"{kind} datagram from {self.address}: {got} bytes,"
-                                            f" expected {b - a}" + _at(step))
+                    self._datagram(got, b - a, step)
                     view[a:b] = self._scratch_view[:got]
             else:
                 got = 0
@@ -150,11 +169,17 @@ class ClientLink:
                                        + (f" after {got} of {nbytes} bytes" if got else "")
                                        + _at(step))
                     got += n
-        except TimeoutError:
+        except (BlockingIOError, TimeoutError):
             raise LabTimeout(f"reply from {self.address}", self.timeout_s, step) from None
         except (ConnectionResetError, ConnectionRefusedError) as exc:
             raise LinkLost(f"the lab at {self.address} closed the connection ({exc})"
                            + _at(step)) from None
+
+    def _datagram(self, got: int, expected: int, step: int | None) -> None:
+        if got != expected:
+            kind = "short" if got < expected else "oversized"
+            raise ProtocolError(f"{kind} datagram from {self.address}: {got} bytes, expected "
+                                f"{expected}" + _at(step))
 
     def check_idle(self, step: int | None) -> None:
         """Before a request: nothing may be waiting. Bytes nobody asked for are an oversized

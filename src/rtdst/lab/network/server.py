@@ -28,6 +28,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
+import os
 import select
 import socket
 import time
@@ -37,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
+from numba import njit
 
 from rtdst.interrupts import deferred_signals
 from rtdst.lab.base import Lab, LabError, LabSetup, TableLimits
@@ -54,13 +56,13 @@ from rtdst.lab.network.simapp import (
     ProtocolError,
     Sizes,
 )
-from rtdst.realtime.executive import prefaulted, ramp_values
+from rtdst.realtime.executive import prefaulted, ramp_values, realtime_priority
 
 WAITING, CORRECTOR, PREDICTOR, RAMP = 0, 1, 2, 3
 PHASES = "0 waiting for the first update, 1 corrector, 2 predictor (update late), 3 ramp-down"
 _BLOCK = 1 << 16  # record rows per block
-_SPIN_NS = 300_000  # busy-poll the last 0.3 ms before a tick (a sleep wakes late on a VM)
-_MAX_BURST = 64  # messages read in one go before the controller looks at its clock
+_INBOX = 64  # TCP: messages one read can take in
+_MAX_READS = 4  # reads in a row before the controller looks at its clock again
 
 
 @dataclass
@@ -80,6 +82,9 @@ class ServeOptions:
     timeout_s: float = 5.0
     record_dir: Path = Path("lab-records")
     max_sessions: int | None = None
+    spin_us: float = 0.0
+    cpu: int | None = None
+    rt_priority: int | None = None
 
     def __post_init__(self) -> None:
         if not self.loop_dt > 0:
@@ -96,11 +101,38 @@ class ServeOptions:
         for name in ("ramp_down", "timeout_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not 0.0 <= self.spin_us <= 1e6 / self.controller_rate:
+            raise ValueError(f"spin_us {self.spin_us} outside 0 … one controller period "
+                             f"({1e6 / self.controller_rate:.0f} µs)")
 
     @property
     def factor(self) -> int:
         """Controller ticks per loop period."""
         return round(self.controller_rate * self.loop_dt)
+
+
+def claim_scheduling(cpu: int | None, rt_priority: int | None) -> str:
+    """Pin this process to ``cpu`` and switch it to ``SCHED_FIFO`` at ``rt_priority`` where
+    the OS allows it (each optional, each tried and fallen back from); returns what was
+    granted, for the log and the records (design §11.6)."""
+    parts = []
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(0, {int(cpu)})
+            parts.append(f"cpu {cpu}")
+        except (AttributeError, OSError, ValueError) as exc:
+            parts.append(f"cpu {cpu} refused ({exc})")
+    if rt_priority is not None:
+        notes: list[str] = []
+        if realtime_priority(rt_priority, notes) is not None:
+            parts.append(f"SCHED_FIFO {rt_priority}")
+        else:
+            parts.append(f"SCHED_OTHER ({'; '.join(notes)})")
+    try:
+        where = sorted(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        where = []
+    return ", ".join(parts) if parts else f"default (cpus {where}, SCHED_OTHER)"
 
 
 def bind_warning(host: str, allow: tuple[str, ...]) -> str | None:
@@ -121,17 +153,39 @@ class _Record:
         self.blocks = [prefaulted(_BLOCK, width)]
         self.n = 0
 
-    def row(self) -> np.ndarray:
+    def add(self, t: float, target: float, command: float, phase: int,
+            readings: np.ndarray) -> None:
+        """One row ``[t, target, command, phase, readings…]``."""
         i = self.n % _BLOCK
         if i == 0 and self.n:
             self.blocks.append(prefaulted(_BLOCK, self.width))
         self.n += 1
-        return self.blocks[-1][i]
+        _write_row(self.blocks[-1], i, t, target, command, float(phase), readings)
 
     def array(self) -> np.ndarray:
         if not self.n:
             return np.zeros((0, self.width))
         return np.concatenate(self.blocks)[:self.n]
+
+
+@njit(cache=True, nogil=True)
+def _write_row(block, i, t, target, command, phase, readings) -> None:
+    block[i, 0] = t
+    block[i, 1] = target
+    block[i, 2] = command
+    block[i, 3] = phase
+    for j in range(block.shape[1] - 4):
+        block[i, 4 + j] = readings[j]
+
+
+@njit(cache=True, nogil=True)
+def _take_readings(ext, buffer, shear, t) -> None:
+    """``ext = [measurement buffer, storey shears (if any), t]``."""
+    for i in range(buffer.size):
+        ext[i] = buffer[i]
+    for i in range(shear.size):
+        ext[buffer.size + i] = shear[i]
+    ext[ext.size - 1] = t
 
 
 @dataclass
@@ -147,6 +201,7 @@ class SessionSummary:
     late_gaps_ms: list[float] = field(default_factory=list)
     watchdog: list[dict[str, object]] = field(default_factory=list)
     controller_overruns: int = 0
+    scheduling: str = ""
     sizes: str = ""
     record: Path | None = None
 
@@ -180,6 +235,8 @@ class LabServer:
         self.sock: socket.socket | None = None
         self.sessions: list[SessionSummary] = []
         self.interrupted = False
+        self.scheduling = ""
+        self._lab: Lab | None = None
 
     # ------------------------------------------------------------------ socket
     def bind(self) -> tuple[str, int]:
@@ -204,13 +261,25 @@ class LabServer:
             self.sock.close()
             self.sock = None
 
+    def prepare(self) -> Lab:
+        """Make the lab, compile every kernel and claim the CPU/scheduler asked for — before
+        the server says it is listening, so that no client waits on a compiler."""
+        if self._lab is None:
+            lab = self.make_lab()
+            lab.warmup()
+            channels.warmup()
+            _write_row(np.zeros((1, 5)), 0, 0.0, 0.0, 0.0, 0.0, np.zeros(1))
+            _take_readings(np.zeros(3), np.zeros(1), np.zeros(1), 0.0)
+            self.scheduling = claim_scheduling(self.opt.cpu, self.opt.rt_priority)
+            self.log(f"scheduling: {self.scheduling}")
+            self._lab = lab
+        return self._lab
+
     def serve(self) -> list[SessionSummary]:
         """Serve clients one at a time until ``max_sessions`` or Ctrl-C."""
         if self.sock is None:
             self.bind()
-        lab = self.make_lab()
-        lab.warmup()
-        channels.warmup()
+        lab = self.prepare()
         try:
             while (self.sock is not None and not self.interrupted
                    and (self.opt.max_sessions is None
@@ -261,7 +330,8 @@ class LabServer:
     def _session(self, lab: Lab, conn: socket.socket | None, peer) -> SessionSummary:
         o = self.opt
         who = f"{peer[0]}:{peer[1]}"
-        summary = SessionSummary(client=who, transport="udp" if o.udp else "tcp")
+        summary = SessionSummary(client=who, transport="udp" if o.udp else "tcp",
+                                 scheduling=self.scheduling)
         self.log(f"client {who} connected ({summary.transport})")
         s = _Session(self, lab, conn, peer, summary)
         try:
@@ -311,7 +381,8 @@ class LabServer:
             "stopped_because": sm.stopped_because, "completed": int(sm.completed),
             "updates": sm.updates, "late_updates": sm.late_updates,
             "late_gaps_ms": json.dumps(sm.late_gaps_ms), "watchdog": json.dumps(sm.watchdog),
-            "controller_overruns": sm.controller_overruns, "sizes": sm.sizes,
+            "controller_overruns": sm.controller_overruns, "scheduling": sm.scheduling,
+            "sizes": sm.sizes,
             "config": self.config_toml,
         })
         stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S.%f")
@@ -337,6 +408,7 @@ class _Session:
         self.has_update = False
         self._t_update = self._t_dead = 0
         self._shear = hasattr(type(lab), "storey_shear")
+        self._no_shear = np.zeros(0)
 
     # ---------------------------------------------------------------- transport
     def _recv_exact(self, view: memoryview, nbytes: int, deadline_ns: int) -> None:
@@ -443,7 +515,6 @@ class _Session:
                 f"{expected.describe()} — use the same [test.network] channel map on both "
                 "sides")
         self.sizes = sizes
-        self.rx = Frame(sizes)
         self.tx = Frame(sizes)
         self.srv.log(f"client {self.summary.client}: handshake {sizes.describe()}")
 
@@ -455,62 +526,75 @@ class _Session:
                 pass
 
     # ---------------------------------------------------------------- messages
-    def _poll_messages(self, wait_s: float) -> bool:
-        """Wait up to ``wait_s`` for data, then read and handle every complete message that
-        is there (non-blocking reads until none is left); refuse a second client. Returns
-        whether a setTrialResponse came."""
-        ready = select.select(self._watch, [], [], max(0.0, wait_s))[0]
+    def _wait(self, wait_s: float) -> bool:
+        """Sleep until data comes or ``wait_s`` passes (a second client is refused), then
+        :meth:`_drain`. Returns whether a setTrialResponse came."""
+        ready = select.select(self._watch, [], [], wait_s)[0]
         if not ready:
             return False
-        if self._listener in ready:
+        updated = self._drain()  # first: a DIE that came with a new client's call ends this
+        if self._listener is not None and self._listener in ready:  # session before it
             conn, peer = self._listener.accept()
             self.srv.log(f"refused {peer[0]}:{peer[1]}: another client is connected "
                          "(one at a time)")
             conn.close()
-        updated = False
-        sock = self._sock
-        for _ in range(_MAX_BURST):  # bounded: the clock must tick
-            got = self._read_once(sock)
-            if got is None:
-                break
-            updated |= got
         return updated
 
-    def _read_once(self, sock: socket.socket) -> bool | None:
-        """One read: whether it completed a setTrialResponse, None when nothing was there."""
-        nb = self.sizes.nbytes
-        try:
-            if self.udp:
-                n, peer = sock.recvfrom_into(self._dgram)
-            else:
-                n = sock.recv_into(self._rx_tail[self._have], nb - self._have)
-        except BlockingIOError:
-            return None
-        except ConnectionResetError as exc:
-            raise LinkLost(f"client reset the connection ({exc})") from None
-        if self.udp:
+    def _drain(self) -> bool:
+        """Take in and handle every complete message waiting, without blocking: over TCP one
+        read for everything there (into the inbox, handled in place), over UDP one read per
+        datagram. Returns whether a setTrialResponse came."""
+        return self._drain_udp() if self.udp else self._drain_tcp()
+
+    def _drain_tcp(self) -> bool:
+        nb, cap, view, sock = self.sizes.nbytes, self._cap, self._inbox_view, self._sock
+        updated = False
+        for _ in range(_MAX_READS):  # bounded: the clock must tick
+            have = self._have
+            try:
+                n = sock.recv_into(view[have:] if have else view, cap - have)
+            except BlockingIOError:
+                break
+            except ConnectionResetError as exc:
+                raise LinkLost(f"client reset the connection ({exc})") from None
+            if n == 0:
+                raise LinkLost("client closed the connection" + (
+                    f" in the middle of a message ({have} of {nb} bytes: short message)"
+                    if have else " without DIE"))
+            have += n
+            whole = have // nb
+            self._have = 0 if whole else have  # a message cut short stays for the next read
+            for i in range(whole):
+                updated |= self._handle(self._inbox[i])
+            rest = have - whole * nb
+            if rest and whole:
+                view[:rest] = view[whole * nb:have]
+                self._have = rest
+            if have < cap:  # the read took everything there was
+                break
+        return updated
+
+    def _drain_udp(self) -> bool:
+        nb, sock, frame = self.sizes.nbytes, self._sock, self._inbox[0]
+        updated = False
+        for _ in range(_MAX_READS * _INBOX):
+            try:
+                n, peer = sock.recvfrom_into(self._inbox_view)
+            except BlockingIOError:
+                break
             if peer != self.peer:
                 self._stranger(peer, n)
-                return False
+                continue
             if n != nb:
                 raise ProtocolError(f"{'short' if n < nb else 'oversized'} message: {n} bytes,"
                                     f" expected {nb}")
-            self.rx.view[:] = self._dgram_view[:nb]
-            return self._handle()
-        if n == 0:
-            raise LinkLost("client closed the connection" + (
-                f" in the middle of a message ({self._have} of {nb} bytes: short message)"
-                if self._have else " without DIE"))
-        self._have += n
-        if self._have < nb:
-            return False
-        self._have = 0
-        return self._handle()
+            updated |= self._handle(frame)
+        return updated
 
-    def _handle(self) -> bool:
-        action = self.rx.action()
+    def _handle(self, frame: Frame) -> bool:
+        action = frame.action()
         if action == Action.SET_TRIAL_RESPONSE:
-            channels.read_ctrl(self.rx.values, self.map.ctrl_code, self.map.ctrl_factor,
+            channels.read_ctrl(frame.values, self.map.ctrl_code, self.map.ctrl_factor,
                                self.src)
             a = self.src[2]
             if not math.isfinite(a):
@@ -568,19 +652,10 @@ class _Session:
         else:
             lab.command(self.tick, command)
         self.command = command
-        m = lab.measure()
-        n2 = 2 * self.map.n_floors + 3
-        ext = self.ext
-        ext[:n2] = m.buffer
-        if self._shear:
-            ext[n2:n2 + self.map.n_floors] = lab.storey_shear
-        ext[-1] = self._lab_time()
-        row = self.rec.row()
-        row[0] = ext[-1]
-        row[1] = self.target
-        row[2] = command
-        row[3] = phase
-        row[4:] = ext[:-1]
+        t = self._lab_time()
+        _take_readings(self.ext, lab.measure().buffer,
+                       lab.storey_shear if self._shear else self._no_shear, t)
+        self.rec.add(t, self.target, command, phase, self.ext)
         self.tick += 1
 
     def _lab_time(self) -> float:
@@ -588,44 +663,57 @@ class _Session:
         return self.tick * dt
 
     def _setup_reader(self) -> None:
+        """The inbox: TCP ``_INBOX`` message slots of one buffer (one read takes in all that
+        is there, decoded in place); UDP one slot and a spare byte (an oversized datagram)."""
+        nb = self.sizes.nbytes
         self._have = 0
-        self._dgram = bytearray(MAX_UDP_DATAGRAM + 1)
-        self._dgram_view = memoryview(self._dgram)
+        self._cap = nb + 1 if self.udp else _INBOX * nb
+        buffer = bytearray(max(self._cap, MAX_UDP_DATAGRAM + 1) if self.udp else self._cap)
+        self._inbox = [Frame(self.sizes, buffer, i * nb) for i in range(1 if self.udp
+                                                                         else _INBOX)]
+        self._inbox_view = memoryview(buffer)
         self._sock = self.srv.sock if self.udp else self.conn
         self._listener = None if self.udp else self.srv.sock
         self._watch = [self._sock] if self.udp else [self._sock, self._listener]
         self._sock.setblocking(False)
-        self._rx_tail = [self.rx.view[i:] for i in range(self.sizes.nbytes)]  # no slicing
 
     def _run_lockstep(self) -> None:
         self._setup_reader()
         timeout = self.opt.timeout_s
         while True:
             t0 = time.perf_counter()
-            while not self._poll_messages(min(timeout, 0.2)):
+            while not self._wait(min(timeout, 0.2)):
                 if time.perf_counter() - t0 > timeout:
                     raise _SessionEnd(f"watchdog: no update for {timeout:g} s after update "
                                       f"{self.summary.updates} (timeout)")
 
     def _run_realtime(self) -> None:
-        """The controller loop: a tick every ``dt_c`` on absolute deadlines."""
+        """The controller loop: a tick every ``dt_c`` on absolute deadlines. Between ticks
+        it sleeps in ``select`` until a message comes (handled at once: a DAQ request is
+        answered within the wait) or the next tick is ``spin_us`` away, then spins. Before
+        each tick it takes in whatever has arrived, so that an update that came while this
+        process was not running (a tick, a stall of its own) is never judged missing."""
         self._setup_reader()
         o = self.opt
         nper = o.factor
         period = int(o.loop_dt / nper * 1e9)
         budget_ns = int(o.budget_periods * o.loop_dt * 1e9)
         first_ns = int(o.timeout_s * 1e9)
+        spin_ns = int(o.spin_us * 1e3)
         t0 = time.perf_counter_ns()
         start = t0
         deadline = t0 + period
         perf = time.perf_counter_ns
         while True:
-            now = perf()
-            left = deadline - now
-            if left > 0:
-                self._poll_messages((left - _SPIN_NS) * 1e-9 if left > _SPIN_NS else 0.0)
+            left = deadline - perf()
+            if left > spin_ns:
+                self._wait((left - spin_ns) * 1e-9)
                 continue
-            if left < -period:
+            self._drain()
+            now = perf()
+            if now < deadline:
+                continue
+            if now - deadline > period:
                 self.summary.controller_overruns += 1
             deadline += period
             if not self.has_update:

@@ -20,8 +20,8 @@ Facts (from OpenFresco ``SRC/FrescoGlobals.h``, ``SRC/interpreter/OpenFrescoComm
 - UDP: the client sends one byte, the server answers one byte, then each message is one
   datagram (split into 9126-byte datagrams only when longer).
 
-Pure and allocation-free per message: :class:`Frame` owns one preallocated buffer with numpy
-views on it.
+Pure and allocation-free per message: a :class:`Frame` is numpy views on a preallocated
+buffer (its own or a slot of a larger one).
 """
 
 from __future__ import annotations
@@ -167,16 +167,25 @@ def _slices(sizes: tuple[int, ...], start: int) -> dict[str, slice]:
 
 
 class Frame:
-    """One preallocated ``dataSize`` message: ``raw`` (bytes on the wire), ``values`` (a
-    float64 view of them) and per-kind views ``ctrl[kind]`` / ``daq[kind]``."""
+    """One ``dataSize`` message: ``raw`` (its bytes), ``view`` (a memoryview of them),
+    ``values`` (a float64 view) and per-kind views ``ctrl[kind]`` / ``daq[kind]``.
+
+    Its own preallocated buffer, or (``buffer``, ``offset``) a slot of a larger one — the
+    client's three-message send, the server's inbox — so that messages are encoded and
+    decoded in place, never copied."""
 
     __slots__ = ("ctrl", "daq", "raw", "sizes", "values", "view")
 
-    def __init__(self, sizes: Sizes) -> None:
+    def __init__(self, sizes: Sizes, buffer: bytearray | None = None, offset: int = 0) -> None:
         self.sizes = sizes
-        self.raw = bytearray(sizes.nbytes)
-        self.view = memoryview(self.raw)
-        self.values = np.frombuffer(self.raw, dtype=WIRE_DOUBLE)
+        nb = sizes.nbytes
+        self.raw = bytearray(nb) if buffer is None else buffer
+        if offset < 0 or offset + nb > len(self.raw):
+            raise ValueError(f"a {nb}-byte frame at {offset} does not fit a "
+                             f"{len(self.raw)}-byte buffer")
+        self.view = memoryview(self.raw)[offset:offset + nb]
+        self.values = np.frombuffer(self.raw, dtype=WIRE_DOUBLE, count=sizes.data_size,
+                                    offset=offset)
         self.ctrl = {k: self.values[s] for k, s in sizes.ctrl_slices().items()}
         self.daq = {k: self.values[s] for k, s in sizes.daq_slices().items()}
 
