@@ -74,6 +74,38 @@ def busy_loop_gaps(seconds: float) -> dict[str, float]:
             "load_average": os.getloadavg()}
 
 
+def busy_loop_gaps_fifo(seconds: float) -> dict[str, object]:
+    """:func:`busy_loop_gaps` in a child pinned to the server's CPU under ``SCHED_FIFO``
+    (what no ordinary process can interrupt: the hypervisor's and the kernel's own stalls),
+    spinning 0.4 s then sleeping 50 ms so that Linux's real-time throttling (95 %) never
+    cuts in. ``None`` where the OS refuses FIFO."""
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        os.close(r)
+        try:
+            granted = claim("server", "pinned-fifo")
+            parts = []
+            left = seconds
+            while left > 0:
+                parts.append(busy_loop_gaps(min(0.4, left)))
+                left -= 0.4
+                time.sleep(0.05)
+            out = {"seconds": seconds, "scheduling": granted,
+                   "max_gap_us": max(p["max_gap_us"] for p in parts),
+                   **{k: sum(p[k] for p in parts) for k in
+                      ("gaps_over_100us", "gaps_over_1ms", "gaps_over_3ms")}}
+            os.write(w, json.dumps(out).encode())
+        finally:
+            os._exit(0)
+    os.close(w)
+    data = b""
+    while chunk := os.read(r, 65536):
+        data += chunk
+    os.waitpid(pid, 0)
+    return json.loads(data) if data else None
+
+
 def stats(values_us: np.ndarray) -> dict[str, float]:
     v = np.asarray(values_us, float)
     q = np.percentile(v, [50.0, 99.0, 99.9]) if v.size else [np.nan] * 3
@@ -304,10 +336,12 @@ def child_test(sched: str, work: Path, duration: float | None,
 
 
 # ------------------------------------------------------------------ driver
-def run_child(kind: str, args: list[str], src: Path | None, seconds: float) -> dict:
+def run_child(kind: str, sched: str, args: list[str], src: Path | None,
+              seconds: float) -> dict:
     """One measurement in a child process (``src``: the code to run), next to a busy loop
-    of ``seconds`` in this process just before it."""
+    of ``seconds`` in this process just before it (and, for a FIFO set-up, a FIFO one)."""
     base = busy_loop_gaps(seconds)
+    fifo_base = busy_loop_gaps_fifo(min(seconds, 10.0)) if "fifo" in sched else None
     env = dict(os.environ)
     if src is not None:
         env["PYTHONPATH"] = str(src)
@@ -317,6 +351,8 @@ def run_child(kind: str, args: list[str], src: Path | None, seconds: float) -> d
         return {"error": out.stderr[-2000:], "busy_loop_baseline": base}
     result = json.loads(out.stdout.strip().splitlines()[-1])
     result["busy_loop_baseline"] = base
+    if fifo_base is not None:
+        result["busy_loop_baseline_fifo"] = fifo_base
     return result
 
 
@@ -326,6 +362,10 @@ def line(name: str, r: dict) -> str:
     b = r["busy_loop_baseline"]
     base = (f"| busy loop: max gap {b['max_gap_us']:.0f} µs, {b['gaps_over_100us']} > 100 µs, "
             f"{b['gaps_over_1ms']} > 1 ms, load {b['load_average'][0]:.1f}")
+    f = r.get("busy_loop_baseline_fifo")
+    if f:
+        base += (f"; FIFO busy loop: max gap {f['max_gap_us']:.0f} µs, "
+                 f"{f['gaps_over_100us']} > 100 µs, {f['gaps_over_1ms']} > 1 ms")
     if "steps" in r:
         lab = r["lab_side"]
         return (f"{name}: {r['steps']}/{r['of']} steps, completed {r['completed']}, overruns "
@@ -381,7 +421,7 @@ def main() -> None:
         for sched in scheds:
             if not args.no_floor:
                 for transport in ("tcp", "udp"):
-                    r = run_child("floor", [transport, str(args.seconds), sched], None,
+                    r = run_child("floor", sched, [transport, str(args.seconds), sched], None,
                                   args.seconds)
                     runs.append({"kind": "floor", "code": "bare socket + struct",
                                  "transport": transport, "sched": sched, "round": rnd, **r})
@@ -390,7 +430,7 @@ def main() -> None:
                 continue
             for transport in ("tcp", "udp"):
                 for name, src in codes:
-                    r = run_child("ping", [transport, str(args.seconds), sched], src,
+                    r = run_child("ping", sched, [transport, str(args.seconds), sched], src,
                                   args.seconds)
                     runs.append({"kind": "ping", "code": name, "transport": transport,
                                  "sched": sched, "round": rnd, **r})
@@ -399,7 +439,7 @@ def main() -> None:
         seconds = args.duration or 31929 / RATE
         for sched in scheds:
             for name, src in codes:
-                r = run_child("test", [sched, str(args.duration or 0), str(args.budget)],
+                r = run_child("test", sched, [sched, str(args.duration or 0), str(args.budget)],
                               src, seconds)
                 runs.append({"kind": "el_centro_realtime_tcp", "code": name, "sched": sched,
                              **r})

@@ -10,6 +10,7 @@ import json
 import os
 import select
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -576,3 +577,39 @@ def test_scheduling_claims_fall_back_and_say_what_was_granted():
     assert "refused" in claim_scheduling(4096, None)
     assert os.sched_getaffinity(0) == before
     assert claim_scheduling(None, None).startswith("default (cpus ")
+
+
+def test_an_update_is_timed_by_the_kernel_s_receive_stamp_not_by_the_read():
+    """A message that waited 30 ms in the socket (the server busy or stalled) is timed when
+    it came (Linux ``SO_TIMESTAMPNS``; within 1 ms before the send — the wall clock and the
+    performance counter agree to some 10 µs — and 10 ms after it, this shared machine's
+    stalls); a stamp from before the previous reply (a wall-clock step) falls back to the
+    time of the read."""
+    from rtdst.lab.network.server import _ANC, _SO_TIMESTAMPNS, arrival_time
+
+    if _SO_TIMESTAMPNS is None:
+        pytest.skip("receive timestamps are Linux's")
+    a, b = socket_pair()
+    b.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+    sent = time.perf_counter_ns()
+    a.sendall(b"x" * 64)
+    time.sleep(0.03)
+    n, anc, _, _ = b.recvmsg_into([bytearray(64)], _ANC)
+    read = time.perf_counter_ns()
+    got = arrival_time(anc, 0)
+    assert n == 64 and sent - 1_000_000 <= got <= sent + 10_000_000
+    assert read - got >= 20_000_000
+    assert arrival_time(anc, read + 2_000_000) >= read
+    assert arrival_time([], 0) >= read
+    a.close()
+    b.close()
+
+
+def socket_pair():
+    """A connected TCP pair on loopback (timestamps are an IP socket's)."""
+
+    listener = socket.create_server((HOST, 0))
+    a = socket.create_connection(listener.getsockname())
+    b, _ = listener.accept()
+    listener.close()
+    return a, b

@@ -31,6 +31,8 @@ import math
 import os
 import select
 import socket
+import struct
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -63,6 +65,11 @@ PHASES = "0 waiting for the first update, 1 corrector, 2 predictor (update late)
 _BLOCK = 1 << 16  # record rows per block
 _INBOX = 64  # TCP: messages one read can take in
 _MAX_READS = 4  # reads in a row before the controller looks at its clock again
+# the kernel's receive time of each read (Linux SO_TIMESTAMPNS, a struct timespec on
+# CLOCK_REALTIME; absent from Python's socket module)
+_SO_TIMESTAMPNS = 35 if sys.platform == "linux" else None
+_TIMESPEC = struct.Struct("@ll")
+_ANC = socket.CMSG_SPACE(_TIMESPEC.size)
 
 
 @dataclass
@@ -133,6 +140,22 @@ def claim_scheduling(cpu: int | None, rt_priority: int | None) -> str:
     except AttributeError:  # pragma: no cover - not Linux
         where = []
     return ", ".join(parts) if parts else f"default (cpus {where}, SCHED_OTHER)"
+
+
+def arrival_time(ancillary: list, not_before: int) -> int:
+    """When the kernel received what a read returned, on the ``perf_counter_ns`` scale: the
+    socket's receive timestamp (``SO_TIMESTAMPNS``) in ``ancillary`` (``recvmsg``'s), else
+    now; now too when the stamp is in the future or over 1 ms before ``not_before`` (a step
+    of the wall clock; the two clocks agree to some 10 µs). An update that came while the
+    server was not running (a tick, a stall of its own) is thus timed when it came, not
+    when it was read (design §11.3)."""
+    now = time.perf_counter_ns()
+    for _, kind, data in ancillary:
+        if kind == _SO_TIMESTAMPNS and len(data) >= _TIMESPEC.size:
+            sec, nsec = _TIMESPEC.unpack_from(data)
+            at = sec * 1_000_000_000 + nsec - (time.time_ns() - now)
+            return max(at, not_before) if not_before - 1_000_000 <= at <= now else now
+    return now
 
 
 def bind_warning(host: str, allow: tuple[str, ...]) -> str | None:
@@ -552,7 +575,7 @@ class _Session:
         for _ in range(_MAX_READS):  # bounded: the clock must tick
             have = self._have
             try:
-                n = sock.recv_into(view[have:] if have else view, cap - have)
+                n, anc, _, _ = sock.recvmsg_into((view[have:] if have else view,), _ANC)
             except BlockingIOError:
                 break
             except ConnectionResetError as exc:
@@ -561,11 +584,12 @@ class _Session:
                 raise LinkLost("client closed the connection" + (
                     f" in the middle of a message ({have} of {nb} bytes: short message)"
                     if have else " without DIE"))
+            arrival = arrival_time(anc, self._t_dead)
             have += n
             whole = have // nb
             self._have = 0 if whole else have  # a message cut short stays for the next read
             for i in range(whole):
-                updated |= self._handle(self._inbox[i])
+                updated |= self._handle(self._inbox[i], arrival)
             rest = have - whole * nb
             if rest and whole:
                 view[:rest] = view[whole * nb:have]
@@ -579,7 +603,7 @@ class _Session:
         updated = False
         for _ in range(_MAX_READS * _INBOX):
             try:
-                n, peer = sock.recvfrom_into(self._inbox_view)
+                n, anc, _, peer = sock.recvmsg_into((self._inbox_view,), _ANC)
             except BlockingIOError:
                 break
             if peer != self.peer:
@@ -588,10 +612,10 @@ class _Session:
             if n != nb:
                 raise ProtocolError(f"{'short' if n < nb else 'oversized'} message: {n} bytes,"
                                     f" expected {nb}")
-            updated |= self._handle(frame)
+            updated |= self._handle(frame, arrival_time(anc, self._t_dead))
         return updated
 
-    def _handle(self, frame: Frame) -> bool:
+    def _handle(self, frame: Frame, arrival: int) -> bool:
         action = frame.action()
         if action == Action.SET_TRIAL_RESPONSE:
             channels.read_ctrl(frame.values, self.map.ctrl_code, self.map.ctrl_factor,
@@ -600,7 +624,7 @@ class _Session:
             if not math.isfinite(a):
                 raise ProtocolError(f"non-finite table command {a} in update "
                                     f"{self.summary.updates}")
-            self._update(a)
+            self._update(a, arrival)
             return True
         if action in REPLIES:
             self._reply(action)
@@ -623,9 +647,9 @@ class _Session:
             self.conn.sendall(tx.view)
         self._t_dead = time.perf_counter_ns()  # the client cannot answer before this
 
-    def _update(self, a: float) -> None:
+    def _update(self, a: float, now: int) -> None:
+        """Update ``a`` received at ``now`` (:meth:`_arrival`)."""
         sm = self.summary
-        now = time.perf_counter_ns()
         if self.has_update and self.opt.realtime:
             gap = (now - self._t_dead) * 1e-9
             if gap > self.opt.late_periods * self.opt.loop_dt:
@@ -676,6 +700,11 @@ class _Session:
         self._listener = None if self.udp else self.srv.sock
         self._watch = [self._sock] if self.udp else [self._sock, self._listener]
         self._sock.setblocking(False)
+        if _SO_TIMESTAMPNS is not None:
+            try:
+                self._sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+            except OSError:  # no receive timestamps: the time of the read stands in
+                pass
 
     def _run_lockstep(self) -> None:
         self._setup_reader()
