@@ -13,6 +13,9 @@ client at a time; after it leaves the server waits for the next. Two modes:
   was later) is **late** (counted); none for ``budget_periods`` trips the **dead-man
   watchdog**: the server drops the link, ramps its table to zero by
   itself and records why. DAQ requests are answered at once with the latest reading.
+  Between ticks the server sleeps in ``select``; every message is timed by the kernel's
+  receive stamp and everything waiting is taken in before each tick, so neither its own
+  ticks nor its own stalls make an update late.
 - **lockstep** (``realtime=False``): one table step per update, no clock — a rehearsal that
   reproduces an in-process test exactly; the watchdog is then a plain timeout.
 
