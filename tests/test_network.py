@@ -591,6 +591,11 @@ def test_an_update_is_timed_by_the_kernel_s_receive_stamp_not_by_the_read():
         pytest.skip("receive timestamps are Linux's")
     a, b = socket_pair()
     b.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+    for _ in range(100):  # Linux turns receive stamping on from a work queue, a bit later
+        a.sendall(b"w")
+        if b.recvmsg_into([bytearray(1)], _ANC)[1]:
+            break
+        time.sleep(0.01)
     sent = time.perf_counter_ns()
     a.sendall(b"x" * 64)
     time.sleep(0.03)

@@ -148,10 +148,11 @@ def claim_scheduling(cpu: int | None, rt_priority: int | None) -> str:
 def arrival_time(ancillary: list, not_before: int) -> int:
     """When the kernel received what a read returned, on the ``perf_counter_ns`` scale: the
     socket's receive timestamp (``SO_TIMESTAMPNS``) in ``ancillary`` (``recvmsg``'s), else
-    now; now too when the stamp is in the future or over 1 ms before ``not_before`` (a step
-    of the wall clock; the two clocks agree to some 10 µs). An update that came while the
-    server was not running (a tick, a stall of its own) is thus timed when it came, not
-    when it was read (design §11.3)."""
+    now (Linux starts stamping a little after the first socket asks); now too when the
+    stamp is in the future or over 1 ms before ``not_before`` (a step of the wall clock;
+    the two clocks agree to some 10 µs). An update that came while the server was not
+    running (a tick, a stall of its own) is thus timed when it came, not when it was read
+    (design §11.3)."""
     now = time.perf_counter_ns()
     for _, kind, data in ancillary:
         if kind == _SO_TIMESTAMPNS and len(data) >= _TIMESPEC.size:
