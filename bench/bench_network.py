@@ -1,7 +1,7 @@
 """Benchmark the network lab over loopback (design §11.6).
 
     .venv/bin/python bench/bench_network.py [--json bench/results/network.json]
-        [--seconds 10] [--rounds 2] [--sched default,pinned-fifo] [--old-src DIR]
+        [--seconds 10] [--rounds 2] [--sched default,shared-fifo,pinned-fifo] [--old-src DIR]
         [--duration SECONDS_OF_RECORD] [--no-test] [--no-ping] [--budget 3]
 
 Every measurement runs in child processes (client and server), each preceded by a bare busy
@@ -385,7 +385,7 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=Path("bench/results/network.json"))
     parser.add_argument("--seconds", type=float, default=10.0, help="of each ping run")
     parser.add_argument("--rounds", type=int, default=2)
-    parser.add_argument("--sched", default="default,pinned-fifo")
+    parser.add_argument("--sched", default="default,shared-fifo,pinned-fifo")
     parser.add_argument("--old-src", type=Path, default=None, help="code to compare with")
     parser.add_argument("--duration", type=float, default=None, help="s of record (test)")
     parser.add_argument("--no-test", action="store_true", help="round trips only")
