@@ -345,6 +345,8 @@ class ModelCompensation(_Section):
     history: Annotated[float, Field(gt=0.0, le=0.5)] = 0.024
     gain_limits: tuple[Scale, Scale] = (0.8, 1.25)
     gain_time: Annotated[float, Field(gt=0.0, le=1e3)] = 2.0
+    disturbance_ratio: Annotated[float, Field(ge=0.0, le=1e6)] = 0.01
+    disturbance_lowpass: Frequency = 10.0
 
 
 class TableModelConfig(_Section):

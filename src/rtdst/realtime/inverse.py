@@ -1,4 +1,5 @@
-"""A stable, proper inverse of an identified table model (design §12.2).
+"""A stable, proper inverse of an identified table model, and the model itself
+(design §12.2, §12.6).
 
 For the model ``H(s) = K e^{−sτ} R(s)`` of :mod:`rtdst.lab.identify` the feed-forward is
 
@@ -10,7 +11,8 @@ kept only down to a floor ``ω_l`` (inverted as ``(s² + 2ζω_h s + ω_h²)/(s�
 the low-pass of the model's relative degree ``r`` that makes ``Q`` proper; its low-frequency
 group delay ``τ_F = r/ω_f`` is added to the prediction horizon. ``Q`` is one state-space
 model discretised exactly for a piecewise-linear input (first-order hold) and stepped by
-:func:`inverse_step` (numba, no allocation).
+:func:`filter_step` (numba, no allocation); :func:`forward_filter` is the model's rational
+part ``K R(s)`` the same way (the disturbance observer's prediction of the table, §12.6).
 """
 
 from __future__ import annotations
@@ -29,19 +31,73 @@ def _section(f: float, zeta: float) -> np.ndarray:
     return np.array([1.0, 2.0 * zeta * w, w * w])
 
 
+def _rational(model) -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator of the model's rational part ``K R(s)`` (no delay)."""
+    num = np.array([model.gain])
+    den = np.array([1.0])
+    for f, z in model.poles:
+        num = num * (2 * np.pi * f) ** 2
+        den = np.polymul(den, _section(f, z))
+    for f, z in model.zeros:
+        num = np.polymul(num, _section(f, z) / (2 * np.pi * f) ** 2)
+    for f, z in model.highpass:
+        num = np.polymul(num, [1.0, 0.0, 0.0])
+        den = np.polymul(den, _section(f, z))
+    return num, den
+
+
 @dataclass
-class InverseFilter:
-    """``Q`` of the module docstring, discretised at ``dt``: ``phi, g0, g1, c, d`` and the
-    extra prediction ``tau_filter`` (s) its low-pass costs."""
+class DiscreteFilter:
+    """A proper transfer function ``numerator/denominator`` (descending powers of ``s``) as
+    one state-space model discretised at ``dt`` for a piecewise-linear input (FOH):
+    ``phi, g0, g1, c, d``, stepped by :func:`filter_step`."""
 
     phi: np.ndarray
     g0: np.ndarray
     g1: np.ndarray
     c: np.ndarray
     d: float
-    tau_filter: float
     numerator: np.ndarray
     denominator: np.ndarray
+
+    @classmethod
+    def from_transfer(cls, num: np.ndarray, den: np.ndarray, dt: float, **extra):
+        a, b, c, d = scipy.signal.tf2ss(num, den)
+        if a.size == 0:
+            a, b, c = np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1))
+        phi, g0, g1 = discretize(a, b, dt, "foh")
+        return cls(np.ascontiguousarray(phi), np.ascontiguousarray(g0[:, 0]),
+                   np.ascontiguousarray(g1[:, 0]), np.ascontiguousarray(c[0]),
+                   float(d[0, 0]), np.asarray(num, float), np.asarray(den, float), **extra)
+
+    def response(self, freq: np.ndarray) -> np.ndarray:
+        """The continuous design's response at ``freq`` (Hz)."""
+        return np.polyval(self.numerator, 2j * np.pi * freq) / np.polyval(
+            self.denominator, 2j * np.pi * freq)
+
+    def apply(self, signal: np.ndarray) -> np.ndarray:
+        """The filter applied to a whole sampled signal (from rest), e.g. for checks."""
+        out = np.empty(len(signal))
+        _apply(self.phi, self.g0, self.g1, self.c, self.d, self.new_state(),
+               np.ascontiguousarray(signal, dtype=float), out)
+        return out
+
+    def new_state(self) -> np.ndarray:
+        """A state vector for :func:`filter_step` (at rest)."""
+        return np.zeros(2 * self.phi.shape[0] + 1)
+
+
+def forward_filter(model, dt: float) -> DiscreteFilter:
+    """The model's rational part ``K R(s)`` (its delay left to the caller)."""
+    return DiscreteFilter.from_transfer(*_rational(model), dt)
+
+
+@dataclass
+class InverseFilter(DiscreteFilter):
+    """``Q`` of the module docstring, discretised at ``dt``, with the extra prediction
+    ``tau_filter`` (s) its low-pass costs."""
+
+    tau_filter: float = 0.0
 
     @classmethod
     def design(cls, model, dt: float, lowpass: float = 100.0, highpass_floor: float = 0.3,
@@ -69,34 +125,12 @@ class InverseFilter:
         if np.any(np.roots(den).real >= 0) if den.size > 1 else False:
             raise ValueError("table model inverse: the model has a zero in the right "
                              "half-plane (not minimum phase); refit with fewer sections")
-        a, b, c, d = scipy.signal.tf2ss(num, den)
-        if a.size == 0:
-            a, b, c = np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1))
-        phi, g0, g1 = discretize(a, b, dt, "foh")
-        return cls(np.ascontiguousarray(phi), np.ascontiguousarray(g0[:, 0]),
-                   np.ascontiguousarray(g1[:, 0]), np.ascontiguousarray(c[0]),
-                   float(d[0, 0]), max(order, 0) / wf, num, den)
-
-    def response(self, freq: np.ndarray) -> np.ndarray:
-        """``Q(j 2π f)`` of the continuous design."""
-        return np.polyval(self.numerator, 2j * np.pi * freq) / np.polyval(
-            self.denominator, 2j * np.pi * freq)
-
-    def apply(self, signal: np.ndarray) -> np.ndarray:
-        """``Q`` applied to a whole sampled signal (from rest), e.g. for checks."""
-        out = np.empty(len(signal))
-        _apply(self.phi, self.g0, self.g1, self.c, self.d, self.new_state(),
-               np.ascontiguousarray(signal, dtype=float), out)
-        return out
-
-    def new_state(self) -> np.ndarray:
-        """A state vector for :func:`inverse_step` (at rest)."""
-        return np.zeros(2 * self.phi.shape[0] + 1)
+        return cls.from_transfer(num, den, dt, tau_filter=max(order, 0) / wf)
 
 
 @njit(cache=True, nogil=True)
-def inverse_step(phi, g0, g1, c, d, st, u, first) -> float:
-    """One FOH step of the inverse filter for input ``u`` at this step; ``st`` holds the
+def filter_step(phi, g0, g1, c, d, st, u, first) -> float:
+    """One FOH step of a :class:`DiscreteFilter` for input ``u`` at this step; ``st`` holds the
     state (``n``), scratch (``n``) and the last input; returns ``Q``'s output now."""
     n = phi.shape[0]
     if first:
@@ -121,4 +155,4 @@ def inverse_step(phi, g0, g1, c, d, st, u, first) -> float:
 @njit(cache=True, nogil=True)
 def _apply(phi, g0, g1, c, d, st, signal, out) -> None:
     for k in range(signal.size):
-        out[k] = inverse_step(phi, g0, g1, c, d, st, signal[k], k == 0)
+        out[k] = filter_step(phi, g0, g1, c, d, st, signal[k], k == 0)

@@ -39,12 +39,18 @@ from rtdst.realtime.compensation.delay import (
     AdaptiveDelayEstimator,
     adaptive_delay_update,
 )
+from rtdst.realtime.compensation.disturbance import (
+    DisturbanceObserver,
+    observer_predict,
+    observer_step,
+)
 from rtdst.realtime.compensation.polynomial import extrapolate_eval, polynomial_fit_matrix
-from rtdst.realtime.inverse import InverseFilter, inverse_step
+from rtdst.realtime.inverse import InverseFilter, filter_step
 
 # parameter slots
-_DT, _HORIZON, _KAPPA, _PLAT, _KGRP, _NPL, _ADAPT, _GMIN, _GMAX, _GRATE = range(10)
-_NPAR = 10
+(_DT, _HORIZON, _KAPPA, _PLAT, _KGRP, _NPL, _ADAPT, _GMIN, _GMAX, _GRATE, _OBS,
+ _TAUF) = range(12)
+_NPAR = 12
 # diag slots: horizon (s, recorded as the delay estimate), gain, the inverse's last input
 _D_DELAY, _D_GAIN, _D_INPUT = 0, 1, 2
 
@@ -63,7 +69,7 @@ def make_model_kernel(soil_step):
     def model_kernel(k, desired, achieved, sent, arrays):
         (diag, par, ug, g, soil_arrays, state, u_now, lag, scratch, ua, ub, y, fit, hist,
          iphi, ig0, ig1, ic, idv, ist, gphi, gg0, gg1, gc, gdv, gst, est_par, est_state, cbuf,
-         abuf) = arrays
+         abuf, obs, ost) = arrays
         dt = par[_DT]
         kappa = par[_KAPPA]
         p = int(par[_PLAT])
@@ -114,9 +120,19 @@ def make_model_kernel(soil_step):
         # full inverse boosts the lowest frequencies, and a varying gain on them would drift
         # the table's displacement (its stroke)
         diag[_D_INPUT] = predicted / diag[_D_GAIN]
-        full = inverse_step(iphi, ig0, ig1, ic, idv, ist, predicted, k == 0)
-        plain = inverse_step(gphi, gg0, gg1, gc, gdv, gst, predicted, k == 0)
-        return full + (1.0 / diag[_D_GAIN] - 1.0) * plain
+        full = filter_step(iphi, ig0, ig1, ic, idv, ist, predicted, k == 0)
+        plain = filter_step(gphi, gg0, gg1, gc, gdv, gst, predicted, k == 0)
+        command = full + (1.0 / diag[_D_GAIN] - 1.0) * plain
+        if par[_OBS] != 0.0:
+            # what the model does not predict (the yielding specimen), predicted over the
+            # same horizon and taken off through the inverse that leaves the high-pass alone;
+            # the observer's model runs with the outer loop's delay and gain, so it sees only
+            # what neither explains (else it would undo the outer loop's correction)
+            observer_step(obs, sent, achieved, (diag[_D_DELAY] - par[_TAUF]) / dt,
+                          diag[_D_GAIN], k == 0)
+            command -= filter_step(gphi, gg0, gg1, gc, gdv, ost,
+                                   observer_predict(obs, ahead), k == 0)
+        return command
 
     return model_kernel
 
@@ -190,13 +206,22 @@ class ModelCompensator(Compensator):
         par[_GRATE] = min(1.0, dt / s.gain_time)
         jerk = np.diff(exc.platform[:, context.platform]) / dt
         gate = 0.05 * float(np.mean(jerk**2)) if jerk.size else 0.0
+        max_delay = 2.0 * horizon + 0.01
         self.estimator = AdaptiveDelayEstimator(dt, initial_delay=horizon,
-                                                max_delay=2.0 * horizon + 0.01,
+                                                max_delay=max_delay,
                                                 min_excitation=max(gate, 1e-6))
         n_hist = max(s.order + 1, round(s.history / dt))
         est = self.estimator
         diag = np.array([horizon, 1.0, 0.0])
         q = self.inverse
+        self.observer = DisturbanceObserver.design(tm, dt, s.disturbance_ratio,
+                                                   s.disturbance_lowpass,
+                                                   1.0 + max_delay / dt) \
+            if s.disturbance_ratio > 0.0 else None
+        par[_OBS] = float(self.observer is not None)
+        par[_TAUF] = self.inverse.tau_filter
+        obs = (self.observer.new_arrays() if self.observer is not None
+               else DisturbanceObserver.idle_arrays(dt))
         self.arrays = (diag, par, np.ascontiguousarray(exc.platform),
                        np.ascontiguousarray(exc.soil), soil.arrays, live["state"],
                        live["u_now"], live["lag"], soil.new_state(), np.zeros(soil.n_in),
@@ -205,7 +230,8 @@ class ModelCompensator(Compensator):
                        else _hold(n_hist),
                        np.zeros((soil.n_in - kgrp, n_hist)), q.phi, q.g0, q.g1, q.c,
                        q.d, q.new_state(), plain.phi, plain.g0, plain.g1, plain.c, plain.d,
-                       plain.new_state(), est.par, est.state, est.cbuf, est.abuf)
+                       plain.new_state(), est.par, est.state, est.cbuf, est.abuf, obs,
+                       plain.new_state())
         self.kernel = make_model_kernel(soil.kernels.step)
 
 
