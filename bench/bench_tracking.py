@@ -30,6 +30,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
+from scipy import signal
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _common import machine, write_json
@@ -46,8 +47,10 @@ TARGETS = {"s1_nrms_pct": 3.0, "s1_peak_error_pct": 1.0, "s1_lag_ms": 0.5,
 
 
 def _scores(ts, sim, cfg) -> dict:
-    """S1's errors per response, the table's J1–J3, J2 against ``table_desired`` and the
-    sensors' own share of J2: ``100 √(σ² + q²/12) / rms(target)`` (noise σ, quantum q)."""
+    """S1's errors per response, the table's J1–J3, J2 against ``table_desired``, the
+    sensors' own share of J2: ``100 √(σ² + q²/12) / rms(target)`` (noise σ, quantum q), the
+    tracking's share ``√(J2² − floor²)`` (the noise is independent of the motion) and J2 of
+    both signals low-passed to the table's band (4th-order Butterworth, zero phase)."""
     s1 = compare(ts, sim)["S1"]
     v = cfg.test.virtual_lab
     target_rms = float(np.sqrt(np.mean(ts["table_target"].values ** 2)))
@@ -55,6 +58,9 @@ def _scores(ts, sim, cfg) -> dict:
     crit = criteria(ts, sim)
     dt = float(ts["time"][1] - ts["time"][0])
     loop = tracking_criteria(ts["table_desired"].values, ts["table_achieved"].values, dt)
+    b, a = signal.butter(4, v.band[1], fs=1.0 / dt) if len(v.band) == 2 else ([1.0], [1.0])
+    in_band = tracking_criteria(signal.filtfilt(b, a, ts["table_target"].values),
+                                signal.filtfilt(b, a, ts["table_achieved"].values), dt)
     cmd = ts["table_command"].values
     vel = np.concatenate([[0.0], np.cumsum(0.5 * dt * (cmd[1:] + cmd[:-1]))])
     stroke = float(np.abs(np.cumsum(0.5 * dt * (vel[1:] + vel[:-1]))).max())
@@ -67,7 +73,9 @@ def _scores(ts, sim, cfg) -> dict:
         "s1": {key: {"nrms_pct": m["nrms_pct"], "peak_error_pct": m["error_pct"],
                      "lag_ms": float(m["delay_ms"])} for key, m in s1.items()},
         "table": {"J1_ms": crit["J1"], "J2_pct": crit["J2"], "J3_pct": crit["J3"],
-                  "J2_vs_table_desired_pct": loop["J2"], "J2_sensor_floor_pct": floor},
+                  "J2_vs_table_desired_pct": loop["J2"], "J2_sensor_floor_pct": floor,
+                  "J2_tracking_share_pct": float(np.sqrt(max(crit["J2"]**2 - floor**2, 0.0))),
+                  "J2_in_band_pct": in_band["J2"]},
         "criteria": {k: v for k, v in crit.items() if k.startswith("J")},
         "completed": not bool(crit["partial"]),
         "stopped_because": crit["stopped_because"],
@@ -104,9 +112,10 @@ def run_cases(method: str | None) -> list[dict]:
         print(f"{record:10s} {pga:4.2f} g [{cfg.test.compensation.method}]: S1 NRMS ≤ "
               f"{worst['s1_nrms_pct']:5.2f} %, |peak err| ≤ {worst['s1_peak_error_pct']:4.2f} %,"
               f" |lag| ≤ {worst['s1_lag_ms']:5.2f} ms; table J1 {scores['table']['J1_ms']:+.2f}"
-              f" ms, J2 {scores['table']['J2_pct']:5.2f} % (vs table_desired "
-              f"{scores['table']['J2_vs_table_desired_pct']:5.2f} %; sensors alone "
-              f"{scores['table']['J2_sensor_floor_pct']:4.2f} %)  [{wall:.1f} s]",
+              f" ms, J2 {scores['table']['J2_pct']:5.2f} % (sensors alone "
+              f"{scores['table']['J2_sensor_floor_pct']:4.2f} %, tracking's share "
+              f"{scores['table']['J2_tracking_share_pct']:4.2f} %, in band "
+              f"{scores['table']['J2_in_band_pct']:4.2f} %)  [{wall:.1f} s]",
               flush=True)
     return rows
 
