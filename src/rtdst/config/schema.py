@@ -334,7 +334,11 @@ class ModelCompensation(_Section):
     ``stroke`` m — keep it below ``[test.limits] displacement``, which is checked on that
     reference); the buildings' part of the soil input is extrapolated over
     the horizon by a polynomial of ``order`` fitted to ``history`` s of it; ``gain_limits``
-    bound the outer loop's gain correction, smoothed over ``gain_time`` s.
+    bound the outer loop's gain correction, smoothed over ``gain_time`` s. The disturbance
+    observer (design §12.6) of what the model does not predict — a yielding specimen — has
+    its resonators' noise ``disturbance_ratio`` times the sensors' (0 = no observer) and
+    observes through a low-pass at ``disturbance_lowpass`` Hz (higher follows faster and is
+    less robust to a table that is not the identified one).
     """
 
     lowpass: Annotated[float, Field(gt=0.0, le=1000.0)] = 100.0

@@ -22,6 +22,10 @@ with the command would multiply into a mean, i.e. a drift of its stroke). The ga
 on the command of an inverse that leaves the table's high-pass alone, ``c = Q q + (1/A − 1)
 Q₁ q``: on the full inverse's boosted lowest frequencies a varying gain would drift the
 table's displacement, which the table limits check.
+
+What the model and the outer loop still miss — a yielding specimen's force, design §12.6 —
+the disturbance observer of :mod:`~rtdst.realtime.compensation.disturbance` predicts over
+the same horizon, and ``Q₁`` of its prediction is taken off the command.
 """
 
 from __future__ import annotations
