@@ -58,9 +58,11 @@ def _scores(ts, sim, cfg) -> dict:
     crit = criteria(ts, sim)
     dt = float(ts["time"][1] - ts["time"][0])
     loop = tracking_criteria(ts["table_desired"].values, ts["table_achieved"].values, dt)
-    b, a = signal.butter(4, v.band[1], fs=1.0 / dt) if len(v.band) == 2 else ([1.0], [1.0])
-    in_band = tracking_criteria(signal.filtfilt(b, a, ts["table_target"].values),
-                                signal.filtfilt(b, a, ts["table_achieved"].values), dt)
+    target, achieved = ts["table_target"].values, ts["table_achieved"].values
+    if len(v.band) == 2:
+        sos = signal.butter(4, v.band[1], output="sos", fs=1.0 / dt)
+        target, achieved = signal.sosfiltfilt(sos, target), signal.sosfiltfilt(sos, achieved)
+    in_band = tracking_criteria(target, achieved, dt)
     cmd = ts["table_command"].values
     vel = np.concatenate([[0.0], np.cumsum(0.5 * dt * (cmd[1:] + cmd[:-1]))])
     stroke = float(np.abs(np.cumsum(0.5 * dt * (vel[1:] + vel[:-1]))).max())
