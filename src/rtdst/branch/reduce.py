@@ -62,6 +62,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.spatial import cKDTree
 
+from rtdst.branch.section import ModeSection, SoilModes
+
 if TYPE_CHECKING:
     from rtdst.config import SystemConfig
 
@@ -1070,6 +1072,8 @@ class ReducedSoil:
     n_dofs: int
     is_static: np.ndarray
     info: dict[str, Any] = field(default_factory=dict)
+    #: the modes drawn on a mesh section, made with the reduction (design §10.8)
+    section: ModeSection | None = None
 
     @property
     def n_modes(self) -> int:
@@ -1082,22 +1086,16 @@ class ReducedSoil:
     @property
     def ranking(self) -> np.ndarray:
         """Mode indices by decreasing participation (the paper's ranking, §3.3.2)."""
-        return np.argsort(-self.participation, kind="stable")
+        return SoilModes.of(self).ranking
 
     @property
     def cumulative(self) -> np.ndarray:
         """Cumulative participation in ranking order; the last value is the retained total."""
-        return np.cumsum(self.participation[self.ranking])
+        return SoilModes.of(self).cumulative
 
     def mode_table(self) -> list[dict[str, Any]]:
         """Rows (rank, index, frequency, ratio, cumulative, static) in ranking order."""
-        f, cum = self.frequencies_hz, self.cumulative
-        return [
-            {"rank": rank + 1, "index": int(i) + 1, "frequency_hz": float(f[i]),
-             "ratio": float(self.participation[i]), "cumulative": float(cum[rank]),
-             "static": bool(self.is_static[i])}
-            for rank, i in enumerate(self.ranking)
-        ]
+        return SoilModes.of(self).mode_table()
 
 
 def soil_layout(soil: Any) -> DofLayout | None:

@@ -22,14 +22,12 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
-    PositiveFloat,
     field_validator,
     model_validator,
 )
 
 from rtdst.units import G
 
-Positive = PositiveFloat
 Ratio = Annotated[float, Field(ge=0.0, lt=1.0)]
 # sane ranges (SI): finite, and far beyond any real soil, structure, table or record
 Length = Annotated[float, Field(gt=0.0, le=1e4)]  # m
@@ -334,7 +332,11 @@ class ModelCompensation(_Section):
     ``stroke`` m — keep it below ``[test.limits] displacement``, which is checked on that
     reference); the buildings' part of the soil input is extrapolated over
     the horizon by a polynomial of ``order`` fitted to ``history`` s of it; ``gain_limits``
-    bound the outer loop's gain correction, smoothed over ``gain_time`` s.
+    bound the outer loop's gain correction, smoothed over ``gain_time`` s. The disturbance
+    observer (design §12.6) of what the model does not predict — a yielding specimen — has
+    its resonators' noise ``disturbance_ratio`` times the sensors' (0 = no observer) and
+    observes through a low-pass at ``disturbance_lowpass`` Hz (higher follows faster and is
+    less robust to a table that is not the identified one).
     """
 
     lowpass: Annotated[float, Field(gt=0.0, le=1000.0)] = 100.0
@@ -345,6 +347,8 @@ class ModelCompensation(_Section):
     history: Annotated[float, Field(gt=0.0, le=0.5)] = 0.024
     gain_limits: tuple[Scale, Scale] = (0.8, 1.25)
     gain_time: Annotated[float, Field(gt=0.0, le=1e3)] = 2.0
+    disturbance_ratio: Annotated[float, Field(ge=0.0, le=1e6)] = 0.01
+    disturbance_lowpass: Frequency = 10.0
 
 
 class TableModelConfig(_Section):

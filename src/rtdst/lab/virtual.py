@@ -55,7 +55,9 @@ from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, uint64
+from numba import njit, typeof, uint64
+from numba.core import types
+from numba.experimental import structref
 
 from rtdst import status
 from rtdst.lab.base import Lab, LabError, LabSetup, Measurement, first_nonfinite, limit_check
@@ -325,13 +327,14 @@ class VirtualLabArrays(NamedTuple):
     truth: np.ndarray
 
 
+# The stages take the arrays they use, not the bundle: an inlined call binds its arguments,
+# and binding the bundle counts a reference to each of its 22 arrays (design §10.7).
 @njit(cache=True, nogil=True, inline="always")
-def _pure_delay(lab, cmd: float) -> float:
+def _pure_delay(par, dbuf, sc, cmd: float) -> float:
     """The command after the pure delay (ring buffer, linear interpolation)."""
-    nd = lab.par[_ND]
+    nd = par[_ND]
     if nd <= 0.0:
         return cmd
-    dbuf, sc = lab.dbuf, lab.sc
     nb = dbuf.size
     head = (int(sc[_HEAD]) + 1) % nb
     sc[_HEAD] = head
@@ -342,10 +345,9 @@ def _pure_delay(lab, cmd: float) -> float:
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _actuator(lab, u: float, first: bool) -> float:
-    """``a_s``: the actuator and band filter (exact FOH) on the delayed command, at rest at
-    ``t_0``."""
-    fphi, fg, fc, fx = lab.fphi, lab.fg, lab.fc, lab.fx
+def _actuator(fphi, fg, fc, fx, u_prev: float, u: float, first: bool) -> float:
+    """``a_s``: the actuator and band filter (exact FOH) on the delayed command ``u`` (the
+    last one ``u_prev``), at rest at ``t_0``."""
     nf = fx.size
     if nf == 0:
         return u
@@ -353,9 +355,8 @@ def _actuator(lab, u: float, first: bool) -> float:
         for i in range(nf):
             fx[i] = 0.0
     else:
-        up = lab.sc[_UPREV]
         for i in range(nf):
-            s = fg[i, 0] * up + fg[i, 1] * u
+            s = fg[i, 0] * u_prev + fg[i, 1] * u
             for j in range(nf):
                 s += fphi[i, j] * fx[j]
             fc[nf + 1 + i] = s  # scratch slots after C and D
@@ -368,54 +369,55 @@ def _actuator(lab, u: float, first: bool) -> float:
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _specimen_forces(lab, xn, off, n):
+def _specimen_forces(xn, off, n, bstart, k1, fy, balpha, sst, wvec, ktab: float) -> None:
     """Storey forces at the trial ``xn`` (``wvec`` rows) and the table's spring on ``e``."""
-    wvec = lab.wvec
-    storey_forces(xn[off:], lab.bstart, lab.k1, lab.fy, lab.balpha, lab.sst[3, off:],
+    storey_forces(xn[off:], bstart, k1, fy, balpha, sst[3, off:],
                   wvec[0, :n], wvec[1, :n], wvec[2, :n], wvec[3, :n], wvec[4, off:])
     if off:
-        wvec[4, 0] = lab.par[_KTAB] * xn[0]
+        wvec[4, 0] = ktab * xn[0]
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _specimen_at_rest(lab, a_s: float) -> int:
-    """The first step: at rest, accelerations from equilibrium under ``a_s``."""
+def _specimen_at_rest(lab, a_s: float, rock: float) -> int:
+    """The first step: at rest, accelerations from equilibrium under ``a_s`` (once a test)."""
     sst, wmat, resid = lab.sst, lab.wmat, lab.wvec[5]
-    for i in range(lab.load.size):
+    load, hload, mbig = lab.load, lab.hload, lab.mbig
+    for i in range(load.size):
         sst[0, i] = 0.0
         sst[1, i] = 0.0
         sst[3, i] = 0.0
         sst[4, i] = 0.0
-        resid[i] = -lab.load[i] * a_s - lab.hload[i] * lab.sc[_ROCK]
-        for j in range(lab.load.size):
-            wmat[i, j] = lab.mbig[i, j]
+        resid[i] = -load[i] * a_s - hload[i] * rock
+        for j in range(load.size):
+            wmat[i, j] = mbig[i, j]
     if not _cholesky_solve(wmat, resid, sst[2]):
         return status.NOT_POSITIVE_DEFINITE
     return status.OK
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _specimen_step(lab, a_s: float) -> int:
+def _specimen_step(par, coef, mbig, cbig, load, hload, bstart, k1, fy, balpha, sst, wmat,
+                   wvec, sc, a_s: float) -> int:
     """Specimen (+ table tracking error) one Newmark–Newton step under ``a_s``:
     ``mbig ẍ + cbig ẋ + [k_t e, f(q)] = −load · a_s``; iterations in ``sc[_ITER]``."""
-    par, coef, sst, wmat, wvec = lab.par, lab.coef, lab.sst, lab.wmat, lab.wvec
-    mbig, cbig, load, hload = lab.mbig, lab.cbig, lab.load, lab.hload
     n1 = load.size
     off = int(par[_OFF])
     n = n1 - off
     x, v, acc = sst[0], sst[1], sst[2]
     force, resid, dq, xn, an, vn = wvec[4], wvec[5], wvec[6], wvec[7], wvec[8], wvec[9]
+    knewton, tangent = wmat[off:, off:], wvec[2, :n]
     c1 = coef[newmark.MA0]
     c2 = coef[newmark.A1]
     tol = par[_TOL]
     maxit = int(par[_MAXIT])
-    rock = lab.sc[_ROCK]
+    ktab = par[_KTAB]
+    rock = sc[_ROCK]
     for i in range(n1):
         xn[i] = newmark.predictor(x[i], v[i], acc[i], coef)
     iters = 0
     converged = False
     while True:
-        _specimen_forces(lab, xn, off, n)
+        _specimen_forces(xn, off, n, bstart, k1, fy, balpha, sst, wvec, ktab)
         for i in range(n1):
             vn[i], an[i] = newmark.corrector(xn[i], x[i], v[i], acc[i], coef)
         rmax = 0.0
@@ -441,19 +443,19 @@ def _specimen_step(lab, a_s: float) -> int:
             for j in range(n1):
                 wmat[i, j] = c1 * mbig[i, j] + c2 * cbig[i, j]
         if off:
-            wmat[0, 0] += par[_KTAB]
-        add_storey_tangent(wmat[off:, off:], wvec[2, :n], lab.bstart)
+            wmat[0, 0] += ktab
+        add_storey_tangent(knewton, tangent, bstart)
         if not _cholesky_solve(wmat, resid, dq):
             return status.NOT_POSITIVE_DEFINITE
         small = add_update(xn, dq, 0)
         iters += 1
         if small:  # converged to rounding: the residual is noise now
-            _specimen_forces(lab, xn, off, n)
+            _specimen_forces(xn, off, n, bstart, k1, fy, balpha, sst, wvec, ktab)
             for i in range(n1):
                 vn[i], an[i] = newmark.corrector(xn[i], x[i], v[i], acc[i], coef)
             converged = True
             break
-    lab.sc[_ITER] = iters
+    sc[_ITER] = iters
     if not converged:
         return status.NOT_CONVERGED
     for i in range(n1):
@@ -467,15 +469,14 @@ def _specimen_step(lab, a_s: float) -> int:
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _table_motion(lab, a_s: float, first: bool) -> float:
+def _table_motion(par, sst, sc, a_s: float, first: bool) -> float:
     """The table's acceleration (``a_s − ë`` with CSI) and its integrated motion."""
-    sc = lab.sc
-    a_t = a_s - lab.sst[2, 0] if lab.par[_OFF] else a_s
+    a_t = a_s - sst[2, 0] if par[_OFF] else a_s
     if first:
         x_t, v_t = 0.0, 0.0
     else:
         x_t, v_t = newmark.average_acceleration_kinematics(sc[_XT], sc[_VT], sc[_AT], a_t,
-                                                           lab.par[_DT])
+                                                           par[_DT])
     sc[_AT] = a_t
     sc[_VT] = v_t
     sc[_XT] = x_t
@@ -483,25 +484,25 @@ def _table_motion(lab, a_s: float, first: bool) -> float:
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _sensors(lab, a_t: float) -> None:
+def _sensors(par, load, hload, sst, sc, rng, truth, meas, a_t: float) -> None:
     """True motions into ``truth``; accelerations with noise and quantisation into ``meas``."""
-    truth, meas, sst, sc = lab.truth, lab.meas, lab.sst, lab.sc
-    off = int(lab.par[_OFF])
-    n = lab.load.size - off
+    off = int(par[_OFF])
+    n = load.size - off
+    rock = sc[_ROCK]
     for i in range(n):
-        truth[i] = a_t + sst[2, off + i] + lab.hload[off + i] / lab.load[off + i] * sc[_ROCK]
+        truth[i] = a_t + sst[2, off + i] + hload[off + i] / load[off + i] * rock
         truth[n + 3 + i] = sst[0, off + i]
     truth[n] = a_t
     truth[n + 1] = sc[_XT]
     truth[n + 2] = sc[_VT]
-    noise = lab.par[_NOISE]
-    lsb = lab.par[_LSB]
+    noise = par[_NOISE]
+    lsb = par[_LSB]
     for i in range(2 * n + 3):
         meas[i] = truth[i]
     for i in range(n + 1):
         val = truth[i]
         if noise > 0.0:
-            val += noise * gaussian(lab.rng)
+            val += noise * gaussian(rng)
         if lsb > 0.0:
             val = lsb * math.floor(val / lsb + 0.5)
         meas[i] = val
@@ -517,32 +518,44 @@ def virtual_lab_step(lab: VirtualLabArrays, cmd: float) -> int:
     (``OK``, ``NOT_CONVERGED``, ``NOT_POSITIVE_DEFINITE``); the Newton iterations are left in
     ``sc[_ITER]``. Buffers: ``[a_floor (n), a_table, x_table, v_table, u_floor (n)]``.
     """
-    first = lab.sc[_STARTED] == 0.0
-    u = _pure_delay(lab, cmd)
-    a_s = _actuator(lab, u, first)
-    lab.sc[_UPREV] = u
-    lab.sc[_AS] = a_s
+    par, sc, sst = lab.par, lab.sc, lab.sst
+    first = sc[_STARTED] == 0.0
+    u = _pure_delay(par, lab.dbuf, sc, cmd)
+    a_s = _actuator(lab.fphi, lab.fg, lab.fc, lab.fx, sc[_UPREV], u, first)
+    sc[_UPREV] = u
+    sc[_AS] = a_s
     if first:
-        lab.sc[_ITER] = 0
-        code = _specimen_at_rest(lab, a_s)
+        sc[_ITER] = 0
+        code = _specimen_at_rest(lab, a_s, sc[_ROCK])
     else:
-        code = _specimen_step(lab, a_s)
+        code = _specimen_step(par, lab.coef, lab.mbig, lab.cbig, lab.load, lab.hload,
+                              lab.bstart, lab.k1, lab.fy, lab.balpha, sst, lab.wmat, lab.wvec,
+                              sc, a_s)
     if code != status.OK:
         return code
-    a_t = _table_motion(lab, a_s, first)
-    lab.sc[_STARTED] = 1.0
-    _sensors(lab, a_t)
+    a_t = _table_motion(par, sst, sc, a_s, first)
+    sc[_STARTED] = 1.0
+    _sensors(par, lab.load, lab.hload, sst, sc, lab.rng, lab.truth, lab.meas, a_t)
     return status.OK
 
 
+@structref.register
+class VirtualLabFrameType(types.StructRef):
+    """numba type of a :class:`VirtualLabFrame`."""
+
+
+class VirtualLabFrame(structref.StructRefProxy):
+    """The :class:`VirtualLabArrays` in one object: a call from Python unboxes this one
+    reference instead of each of its arrays (design §10.7)."""
+
+
+structref.define_proxy(VirtualLabFrame, VirtualLabFrameType, ["lab"])
+
+
 @njit(cache=True, nogil=True)
-def _virtual_lab_step_flat(par, coef, dbuf, fphi, fg, fc, load, hload, mbig, cbig, k1, fy,
-                           bstart, balpha, sst, fx, sc, wmat, wvec, rng, meas, truth, cmd):
-    """:func:`virtual_lab_step` with the bundle's arrays one by one: numba types a call from
-    Python with plain arrays on its fast path (a named tuple costs microseconds per call)."""
-    lab = VirtualLabArrays(par, coef, dbuf, fphi, fg, fc, load, hload, mbig, cbig, k1, fy,
-                           bstart, balpha, sst, fx, sc, wmat, wvec, rng, meas, truth)
-    return virtual_lab_step(lab, cmd)
+def _virtual_lab_step_frame(frame, cmd: float) -> int:
+    """:func:`virtual_lab_step` on a :class:`VirtualLabFrame` (the call from Python)."""
+    return virtual_lab_step(frame.lab, cmd)
 
 
 class VirtualLab(Lab):
@@ -567,6 +580,7 @@ class VirtualLab(Lab):
         self.tolerance = float(tolerance)
         self.max_iterations = int(max_iterations)
         self._buf: VirtualLabArrays | None = None
+        self._shear = np.zeros(0)
         self._meas = Measurement(specimen.n)
         self.truth = Measurement(specimen.n)
         self.iterations = 0
@@ -597,6 +611,10 @@ class VirtualLab(Lab):
             raise LabError(f"virtual lab: setup has {setup.n_floors} floors, the specimen "
                            f"{sp.n}")
         self._buf = self._allocate(setup.dt)
+        self._frame = VirtualLabFrame(self._buf)
+        # the compiled entry for the frame's type: no per-call type dispatch (design §10.7)
+        self._entry = _virtual_lab_step_frame.compile((typeof(self._frame), types.float64))
+        self._shear = self._buf.sst[4, int(self._buf.par[_OFF]):]
         self._meas.step = -1
         self.truth.step = -1
 
@@ -672,7 +690,7 @@ class VirtualLab(Lab):
 
     def _command(self, step: int, table_acceleration: float) -> None:
         buf = self._buf
-        code = _virtual_lab_step_flat(*buf, table_acceleration)
+        code = self._entry(self._frame, table_acceleration)
         if code != status.OK:
             raise LabError(f"virtual lab, the specimen at step {step}: {status.describe(code)}")
         self.iterations = int(buf.sc[_ITER])
@@ -686,18 +704,12 @@ class VirtualLab(Lab):
     @property
     def storey_shear(self) -> np.ndarray:
         """Storey spring shears of the last step (N, view)."""
-        buf = self._buf
-        return buf.sst[4, int(buf.par[_OFF]):]
+        return self._shear
 
     @property
     def servo_output(self) -> float:
         """``a_s`` of the last step: what the table would do without CSI."""
         return float(self._buf.sc[_AS])
-
-    @property
-    def delayed_command(self) -> float:
-        """The command after the pure delay, at the last step."""
-        return float(self._buf.sc[_UPREV])
 
     @property
     def kernel_args(self) -> tuple[VirtualLabArrays]:
@@ -706,8 +718,8 @@ class VirtualLab(Lab):
 
     def warmup(self) -> None:
         super().warmup()
-        buf = self._allocate(1e-3)
-        _virtual_lab_step_flat(*buf, 0.0)
-        _virtual_lab_step_flat(*buf, 0.1)
+        frame = VirtualLabFrame(self._allocate(1e-3))
+        _virtual_lab_step_frame(frame, 0.0)
+        _virtual_lab_step_frame(frame, 0.1)
         first_nonfinite(np.zeros(2))
         limit_check(np.full(3, np.inf), np.zeros(5), 0.0, 1e-3, True)
