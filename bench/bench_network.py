@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import machine, write_json
+from _common import busy_loop_gaps, machine, write_json
 
 RTDST = Path(sys.executable).with_name("rtdst")
 RATE = 1024.0
@@ -55,25 +55,6 @@ CPUS = {"client": 0, "server": 1}
 
 
 # ------------------------------------------------------------------ machine baseline
-def busy_loop_gaps(seconds: float) -> dict[str, float]:
-    """Gaps (µs) between successive clock reads of a bare spin loop over ``seconds``."""
-    perf = time.perf_counter_ns
-    end = perf() + int(seconds * 1e9)
-    gaps = []
-    last = perf()
-    while last < end:
-        now = perf()
-        if now - last > 20_000:  # keep only the gaps longer than 20 µs
-            gaps.append((now - last) * 1e-3)
-        last = now
-    g = np.array(gaps) if gaps else np.zeros(1)
-    return {"seconds": seconds, "max_gap_us": float(g.max()),
-            "gaps_over_100us": int(np.count_nonzero(g > 100)),
-            "gaps_over_1ms": int(np.count_nonzero(g > 1000)),
-            "gaps_over_3ms": int(np.count_nonzero(g > 3000)),
-            "load_average": os.getloadavg()}
-
-
 def busy_loop_gaps_fifo(seconds: float) -> dict[str, object]:
     """:func:`busy_loop_gaps` in a child pinned to the server's CPU under ``SCHED_FIFO``
     (what no ordinary process can interrupt: the hypervisor's and the kernel's own stalls),

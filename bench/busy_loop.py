@@ -2,22 +2,18 @@
 
     .venv/bin/python bench/busy_loop.py [--seconds 5] [--json bench/results/busy_loop.json]
 
-Reads ``time.perf_counter_ns`` back to back for ``--seconds`` (at most 6 million reads); a
-gap between two reads is time the process did not run. Prints and writes the p99, p99.9 and
-largest gap (µs) and the number of stalls over 1 ms.
+Runs :func:`_common.busy_loop_gaps` for ``--seconds`` and prints and writes the p99, p99.9
+and largest gap (µs) between back-to-back clock reads and the number of stalls over 1 ms.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import machine, write_json
+from _common import busy_loop_gaps, machine, write_json
 
 
 def main() -> None:
@@ -25,21 +21,11 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=5.0)
     parser.add_argument("--json", type=Path, default=Path("bench/results/busy_loop.json"))
     args = parser.parse_args()
-    clock = time.perf_counter_ns
-    n = 6_000_000
-    t = np.empty(n, dtype=np.int64)
-    end = clock() + int(args.seconds * 1e9)
-    i = 0
-    while i < n:
-        t[i] = clock()
-        if t[i] > end:
-            break
-        i += 1
-    gaps = np.diff(t[:i]) / 1e3
-    out = {"machine": machine(), "seconds": args.seconds, "samples": int(gaps.size),
-           "p99_us": float(np.percentile(gaps, 99)), "p999_us": float(np.percentile(gaps, 99.9)),
-           "max_us": float(gaps.max()), "stalls_over_1ms": int((gaps > 1e3).sum())}
-    print(f"busy loop {args.seconds:g} s: p99 {out['p99_us']:.2f} µs, p99.9 "
+    gaps = busy_loop_gaps(args.seconds)
+    out = {"machine": machine(), "seconds": gaps["seconds"], "samples": gaps["samples"],
+           "p99_us": gaps["p99_us"], "p999_us": gaps["p999_us"], "max_us": gaps["max_gap_us"],
+           "stalls_over_1ms": gaps["gaps_over_1ms"]}
+    print(f"busy loop {out['seconds']:.1f} s: p99 {out['p99_us']:.2f} µs, p99.9 "
           f"{out['p999_us']:.2f} µs, max {out['max_us']:.0f} µs, "
           f"{out['stalls_over_1ms']} stalls > 1 ms")
     write_json(out, args.json)
