@@ -682,7 +682,6 @@ class _Pool:
         return self._t2, self._excited
 
 
-
 def _ritz_bound(m: np.ndarray, a: np.ndarray | float, wb2: float,
                 g0: np.ndarray) -> np.ndarray:
     """Bound on ``|G(ω) − G_r(ω)| / G(0)`` for ``ω² ≤ wb2`` of a Ritz basis holding the kept
