@@ -349,6 +349,19 @@ class ModelCompensation(_Section):
     gain_time: Annotated[float, Field(gt=0.0, le=1e3)] = 2.0
     disturbance_ratio: Annotated[float, Field(ge=0.0, le=1e6)] = 0.01
     disturbance_lowpass: Frequency = 10.0
+    interaction: bool = True
+
+
+class TableForcePath(_Section):
+    """How the table answers a force on it (design §12.6): its platen's ``mass`` (kg) under a
+    tracking loop of ``loop_frequency`` (Hz, 0 = a pure force drive) and ``loop_damping``,
+    ``a_t = −s²/(s² + 2ζωs + ω²) F/m`` with the actuator held to its reference. From the
+    table's controller: the identification (driven with the specimen on) does not separate
+    it."""
+
+    mass: Annotated[float, Field(gt=0.0, le=1e9)]
+    loop_frequency: Annotated[float, Field(ge=0.0, le=1e5)]
+    loop_damping: Annotated[float, Field(ge=0.0, le=100.0)]
 
 
 class TableModelConfig(_Section):
@@ -366,6 +379,7 @@ class TableModelConfig(_Section):
     max_magnitude_error_db: Annotated[float, Field(ge=0.0, le=1e3)] | None = None
     max_phase_error_deg: Annotated[float, Field(ge=0.0, le=1e4)] | None = None
     source: str = ""
+    force_path: TableForcePath | None = None
 
 
 class Compensation(_Section):

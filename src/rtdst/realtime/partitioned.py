@@ -601,7 +601,8 @@ class PartitionedTest:
             dt=dt, n_steps=self.n_steps, excitation=excitation, platform=int(self.par[_PHYS]),
             kappa=self.physical.kappa, soil=self.ss,
             live={"state": live.state, "u_now": live.u_now, "lag": live.lag},
-            settings=compensation or Compensation(), table_model=table_model))
+            settings=compensation or Compensation(), table_model=table_model,
+            specimen=self.physical))
         #: the kernel's arguments after ``(k, meas)``, in the order of :data:`LOOP_FIELDS`
         self._bundles = (*bundles, self.compensator.arrays, self.rec)
         self._frame = LoopFrame(*self._bundles)

@@ -40,7 +40,8 @@ class CompensatorContext:
     its rocking-equivalence height; ``soil`` the loop's soil state-space model; ``live`` the
     loop's live arrays, by reference (at least ``state`` soil state, ``u_now`` soil input,
     ``lag`` the platforms' last ``(ü_c, φ̈_c)``); ``settings`` the ``[test.compensation]``
-    section; ``table_model`` the ``[test.table_model]`` section, or None.
+    section; ``table_model`` the ``[test.table_model]`` section, or None; ``specimen`` the
+    physical building's numerical model (the nominal specimen), or None.
     """
 
     dt: float
@@ -52,6 +53,7 @@ class CompensatorContext:
     live: dict[str, np.ndarray]
     settings: Compensation
     table_model: Any = None
+    specimen: Any = None
 
 
 class Compensator(ABC):

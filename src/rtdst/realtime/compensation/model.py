@@ -48,13 +48,19 @@ from rtdst.realtime.compensation.disturbance import (
     observer_predict,
     observer_step,
 )
+from rtdst.realtime.compensation.interaction import (
+    InteractionFeedForward,
+    interaction_advance,
+    interaction_begin,
+    interaction_step,
+)
 from rtdst.realtime.compensation.polynomial import extrapolate_eval, polynomial_fit_matrix
 from rtdst.realtime.inverse import InverseFilter, filter_step
 
 # parameter slots
 (_DT, _HORIZON, _KAPPA, _PLAT, _KGRP, _NPL, _ADAPT, _GMIN, _GMAX, _GRATE, _OBS,
- _TAUF) = range(12)
-_NPAR = 12
+ _TAUF, _CSI) = range(13)
+_NPAR = 13
 # diag slots: horizon (s, recorded as the delay estimate), gain, the inverse's last input
 _D_DELAY, _D_GAIN, _D_INPUT = 0, 1, 2
 
@@ -73,7 +79,7 @@ def make_model_kernel(soil_step):
     def model_kernel(k, desired, achieved, sent, arrays):
         (diag, par, ug, g, soil_arrays, state, u_now, lag, scratch, ua, ub, y, fit, hist,
          iphi, ig0, ig1, ic, idv, ist, gphi, gg0, gg1, gc, gdv, gst, est_par, est_state, cbuf,
-         abuf, obs, ost) = arrays
+         abuf, obs, ost, csi) = arrays
         dt = par[_DT]
         kappa = par[_KAPPA]
         p = int(par[_PLAT])
@@ -108,6 +114,14 @@ def make_model_kernel(soil_step):
             ua[j] = u_now[j]
         before = ug[k, p] + lag[p, 0] + kappa * lag[p, 1]
         value = before
+        # the yielding specimen's pull on the table: its shadow to t_k under the measured
+        # table acceleration, then over the horizon under the target
+        pull = 0.0
+        if par[_CSI] != 0.0:
+            pull = interaction_step(csi, achieved, k == 0)
+            interaction_begin(csi)
+        pull_now = pull
+        pull_before = pull
         for s in range(1, steps + 1):
             kk = min(k + s, last)
             for j in range(kgrp):
@@ -119,7 +133,11 @@ def make_model_kernel(soil_step):
                 ua[j] = ub[j]
             before = value
             value = ug[kk, p] + y[2 * npl + 2 * p] + kappa * y[2 * npl + 2 * p + 1]
-        predicted = before + (ahead - (steps - 1)) * (value - before)
+            if par[_CSI] != 0.0:
+                pull_before = pull
+                pull = interaction_advance(csi, value)
+        frac = ahead - (steps - 1)
+        predicted = before + frac * (value - before)
         # the gain corrects the command of an inverse that leaves the high-pass alone: the
         # full inverse boosts the lowest frequencies, and a varying gain on them would drift
         # the table's displacement (its stroke)
@@ -127,15 +145,19 @@ def make_model_kernel(soil_step):
         full = filter_step(iphi, ig0, ig1, ic, idv, ist, predicted, k == 0)
         plain = filter_step(gphi, gg0, gg1, gc, gdv, gst, predicted, k == 0)
         command = full + (1.0 / diag[_D_GAIN] - 1.0) * plain
+        # what the model does not predict — the yielding specimen's pull fed forward, and
+        # what the observer still sees — predicted over the same horizon and taken off
+        # through the inverse that leaves the high-pass alone
+        correction = pull_before + frac * (pull - pull_before)
         if par[_OBS] != 0.0:
-            # what the model does not predict (the yielding specimen), predicted over the
-            # same horizon and taken off through the inverse that leaves the high-pass alone;
             # the observer's model runs with the outer loop's delay and gain, so it sees only
-            # what neither explains (else it would undo the outer loop's correction)
-            observer_step(obs, sent, achieved, (diag[_D_DELAY] - par[_TAUF]) / dt,
+            # what neither explains (else it would undo the outer loop's correction), and
+            # without the pull the feed-forward accounts for
+            observer_step(obs, sent, achieved - pull_now, (diag[_D_DELAY] - par[_TAUF]) / dt,
                           diag[_D_GAIN], k == 0)
-            command -= filter_step(gphi, gg0, gg1, gc, gdv, ost,
-                                   observer_predict(obs, ahead), k == 0)
+            correction += observer_predict(obs, ahead)
+        if par[_OBS] != 0.0 or par[_CSI] != 0.0:
+            command -= filter_step(gphi, gg0, gg1, gc, gdv, ost, correction, k == 0)
         return command
 
     return model_kernel
@@ -226,6 +248,12 @@ class ModelCompensator(Compensator):
         par[_TAUF] = self.inverse.tau_filter
         obs = (self.observer.new_arrays() if self.observer is not None
                else DisturbanceObserver.idle_arrays(dt))
+        path = getattr(tm, "force_path", None)
+        self.interaction = InteractionFeedForward.design(context.specimen, path, dt) \
+            if s.interaction and path is not None and context.specimen is not None else None
+        par[_CSI] = float(self.interaction is not None)
+        csi = (self.interaction.new_arrays() if self.interaction is not None
+               else InteractionFeedForward.idle_arrays(dt))
         self.arrays = (diag, par, np.ascontiguousarray(exc.platform),
                        np.ascontiguousarray(exc.soil), soil.arrays, live["state"],
                        live["u_now"], live["lag"], soil.new_state(), np.zeros(soil.n_in),
@@ -235,7 +263,7 @@ class ModelCompensator(Compensator):
                        np.zeros((soil.n_in - kgrp, n_hist)), q.phi, q.g0, q.g1, q.c,
                        q.d, q.new_state(), plain.phi, plain.g0, plain.g1, plain.c, plain.d,
                        plain.new_state(), est.par, est.state, est.cbuf, est.abuf, obs,
-                       plain.new_state())
+                       plain.new_state(), csi)
         self.kernel = make_model_kernel(soil.kernels.step)
 
 
