@@ -336,7 +336,9 @@ class ModelCompensation(_Section):
     observer (design §12.6) of what the model does not predict — a yielding specimen — has
     its resonators' noise ``disturbance_ratio`` times the sensors' (0 = no observer) and
     observes through a low-pass at ``disturbance_lowpass`` Hz (higher follows faster and is
-    less robust to a table that is not the identified one).
+    less robust to a table that is not the identified one). ``interaction`` feeds forward a
+    yielding specimen's pull on the table (design §12.6; needs
+    ``[test.table_model.force_path]``).
     """
 
     lowpass: Annotated[float, Field(gt=0.0, le=1000.0)] = 100.0
@@ -368,7 +370,9 @@ class TableModelConfig(_Section):
     """The identified shaking table (``rtdst identify``, design §12.1): pure ``delay`` (s),
     ``gain`` and second-order sections ``[f (Hz), ζ]`` — ``poles`` ``ω²/(s²+2ζωs+ω²)``,
     ``zeros`` their inverse, ``highpass`` ``s²/(s²+2ζωs+ω²)``; the fit's ``band`` (Hz) and its
-    largest magnitude (dB) and phase (°) errors there; ``source`` of the numbers."""
+    largest magnitude (dB) and phase (°) errors there; ``source`` of the numbers;
+    ``force_path`` how the table answers a force on it (not identified: from its controller),
+    for the feed-forward of a yielding specimen's pull (design §12.6)."""
 
     delay: Annotated[float, Field(ge=0.0, le=0.2)]
     gain: Scale = 1.0
