@@ -92,18 +92,22 @@ def test_a_free_vibration_of_the_mode_is_predicted():
 
 
 def test_loop_with_observer_does_not_allocate():
-    """The loop step with the model compensator and its observer allocates nothing."""
+    """The loop step with the model compensator, its observer and the feed-forward of the
+    specimen's pull (design §12.6) allocates nothing."""
     cfg = with_overrides(paper_config(), {
         "soil.dimension": 2, "soil.element_size": 2.0, "ground_motion.duration": 2.0,
         "reduction.criterion": "participation", "test.compensation.method": "model",
         "test.table_model": {"delay": 0.012, "poles": [[20.0, 0.7], [2.4, 0.03]],
-                             "zeros": [[2.45, 0.03]]}})
+                             "zeros": [[2.45, 0.03]],
+                             "force_path": {"mass": 6118.0, "loop_frequency": 20.0,
+                                            "loop_damping": 0.7}}})
     model = build(cfg)
     exc = excitation_for(model)
     lab = VirtualLab.ideal(specimen_for(cfg, model.building("S1")))
     test = PartitionedTest(model, exc, lab, compensation=cfg.test.compensation,
                            table_model=cfg.test.table_model)
     assert test.compensator.observer is not None
+    assert test.compensator.interaction is not None
     test.open()
     counts = loop_allocations(test, (10, 1000))
     assert counts[0] == counts[1]

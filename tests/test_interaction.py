@@ -1,17 +1,15 @@
 """The yielding specimen's pull on the table, fed forward (design §12.6): ``G_r`` against its
 closed form, the shadow against the virtual lab's own specimen, the prediction, and the loop
-on a yielding case."""
+on a yielding case (the loop with it allocates nothing: test_disturbance_observer.py)."""
 
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from conftest import loop_allocations
 from rtdst.config import paper_config, with_overrides
 from rtdst.lab import VirtualLab
 from rtdst.lab.base import LabSetup, TableLimits
-from rtdst.lab.factory import specimen_for
 from rtdst.lab.virtual import Specimen, TableModel
 from rtdst.realtime.compensation.interaction import (
     InteractionFeedForward,
@@ -20,7 +18,6 @@ from rtdst.realtime.compensation.interaction import (
     interaction_step,
     residual_path,
 )
-from rtdst.realtime.partitioned import PartitionedTest
 from rtdst.results.criteria import tracking_criteria
 from rtdst.units import G
 from rtdst.workflow import build, excitation_for, run_test
@@ -130,7 +127,7 @@ def test_feed_forward_tracks_the_yielding_case():
     """Tianjin 0.3 g (S1's first storey yields from 9.3 s), the default virtual lab and
     compensation, 12.5 s: over the yield excursions (9–12.5 s) the table's NRMS error
     against the target, net of the sensors' noise, falls to less than half with the
-    feed-forward (measured on this soil: 5.07 → 1.56 %; the whole record: design §12.6),
+    feed-forward (measured on this soil: 5.02 → 1.42 %; the whole record: design §12.6),
     and before any yield (0–9 s) nothing changes (the pull is zero while S1 is elastic: the
     commands agree to rounding)."""
     runs = {}
@@ -154,16 +151,3 @@ def test_feed_forward_tracks_the_yielding_case():
                                runs[False]["table_command"].values[before], rtol=1e-9,
                                atol=1e-12)
 
-
-def test_loop_with_feed_forward_does_not_allocate():
-    """The loop step with the feed-forward (shadow, its prediction, ``G_r``) allocates
-    nothing: numba's allocation count after 10 and after 1000 steps is the same."""
-    cfg, model = _tianjin(**{"ground_motion.duration": 2.0})
-    exc = excitation_for(model)
-    lab = VirtualLab.ideal(specimen_for(cfg, model.building("S1")))
-    test = PartitionedTest(model, exc, lab, compensation=cfg.test.compensation,
-                           table_model=cfg.test.table_model)
-    assert test.compensator.interaction is not None
-    test.open()
-    counts = loop_allocations(test, (10, 1000))
-    assert counts[0] == counts[1]
