@@ -88,7 +88,7 @@ def test_the_pull_is_the_yielding_specimen_s_on_the_lab(s1):
         a_t = yielding.measure().buffer[s1.n]
         truth[k] = a_t - elastic.measure().buffer[s1.n]
         pull[k] = interaction_step(arr, a_t, k == 0)
-        plastic = max(plastic, float(np.abs(arr.st.plastic).max()))
+        plastic = max(plastic, float(np.abs(arr.now.plastic).max()))
     assert plastic > 0.005  # S1's first storey yielded (by more than 5 mm)
     assert np.abs(truth).max() > 0.1 * np.abs(command).max()
     assert np.abs(pull - truth).max() <= 5e-3 * np.abs(truth).max()
@@ -111,7 +111,7 @@ def test_the_prediction_is_the_pull_ahead(s1):
         predicted[k + ahead] = value
     for k in range(n, n + ahead):
         now[k] = interaction_step(arr, table[k], False)
-    assert float(np.abs(arr.st.plastic).max()) > 0.005
+    assert float(np.abs(arr.now.plastic).max()) > 0.005
     assert np.abs(now).max() > 0.1
     np.testing.assert_allclose(predicted[ahead:], now[ahead:], rtol=0, atol=1e-9)
 

@@ -15,8 +15,11 @@ controller) — and the specimen's nominal elastic model (the configuration's ph
 building).
 
 ``r`` comes from a *shadow* of the specimen: its nominal bilinear model (the building of the
-configuration, Newmark–Newton as the numerical buildings step) driven by the measured
-table acceleration, so its storeys yield when the specimen's do. Over the horizon the
+configuration, average-acceleration Newmark as the numerical buildings step) driven by the
+measured table acceleration, so its storeys yield when the specimen's do. Each step is the
+Newmark map of the elastic building under the residual at its end, iterated on that
+residual (``r = −(1 − α) k₁ Δ_p`` of the storeys' return mapping): one pass while no storey
+yields, a few while one does. Over the horizon the
 shadow is advanced on a scratch copy with the target the compensator predicts (the table
 is meant to follow it), and ``G_r`` with it: ``δ̂_r(t + H)``. Nothing here feeds the
 *measured* force back — ``r`` moves only while a storey yields (``∂r/∂Δ = −(1 − α) k₁``)
@@ -38,40 +41,54 @@ import numpy as np
 from numba import njit
 
 from rtdst.solvers import newmark
-from rtdst.solvers.bundles import BuildingArrays, BuildingState, building_state, pack_buildings
 from rtdst.solvers.discrete import discretize
-from rtdst.solvers.kernels import newton_buildings
-from rtdst.status import OK
 
 TOLERANCE = 1e-10
-"""Relative residual of the shadow's Newton iterations (the virtual lab's)."""
+"""Relative change of the residual at which the shadow's step has converged."""
 MAX_ITERATIONS = 25
 
 
-class InteractionArrays(NamedTuple):
-    """The kernels' arrays: Newmark ``coef``, the shadow building ``b`` and its linear
-    Newton matrix ``slin``, its state ``st`` and scratch copy ``sc``, base acceleration
-    ``ug`` (one entry), zero soil load ``zero``; ``G_r``'s FOH matrices ``phi, g0, g1``
-    (state × storeys), output ``c``, ``d``; its state ``x`` and scratch ``xs``, the residual
-    of the last step ``r`` and its scratch ``rs``, and ``tmp``."""
+class Shadow(NamedTuple):
+    """The shadow's floor displacements ``u``, velocities ``v``, accelerations ``a``
+    (relative to the table), committed plastic drifts, storey residuals ``r`` and ``G_r``'s
+    state ``x``."""
 
-    coef: np.ndarray
-    b: BuildingArrays
-    slin: np.ndarray
-    st: BuildingState
-    sc: BuildingState
-    ug: np.ndarray
-    zero: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    plastic: np.ndarray
+    r: np.ndarray
+    x: np.ndarray
+
+
+class InteractionArrays(NamedTuple):
+    """The kernels' arrays: the shadow's storeys ``k1``, ``fy``, ``alpha`` (one entry), its
+    Newmark step ``[u, v, a]' = amap [u, v, a] + emap a_t' + rmap r'``; ``G_r``'s FOH
+    matrices ``phi, g0, g1`` (state × storeys), output ``c``, ``d``; the shadow ``now`` and
+    its scratch copy ``ahead``; scratch ``z`` (3n), ``rt`` (n), ``tmp`` (``G_r``'s state)."""
+
+    k1: np.ndarray
+    fy: np.ndarray
+    alpha: np.ndarray
+    amap: np.ndarray
+    emap: np.ndarray
+    rmap: np.ndarray
     phi: np.ndarray
     g0: np.ndarray
     g1: np.ndarray
     c: np.ndarray
     d: np.ndarray
-    x: np.ndarray
-    xs: np.ndarray
-    r: np.ndarray
-    rs: np.ndarray
+    now: Shadow
+    ahead: Shadow
+    z: np.ndarray
+    rt: np.ndarray
     tmp: np.ndarray
+
+
+def _floor_incidence(n: int) -> np.ndarray:
+    """Storey forces to floor forces: storey i's ``+r_i`` on floor i, ``−r_i`` on floor
+    i − 1."""
+    return np.eye(n) - np.eye(n, k=1)
 
 
 def residual_path(specimen, mass: float, loop_frequency: float, loop_damping: float
@@ -94,11 +111,7 @@ def residual_path(specimen, mass: float, loop_frequency: float, loop_damping: fl
     kb = np.zeros((n + 1, n + 1))
     kb[0, 0] = wc * wc * mass
     kb[1:, 1:] = specimen.stiffness_matrix
-    t = np.zeros((n + 1, n))  # storey i's residual: +r_i on floor i, −r_i on floor i − 1
-    for i in range(n):
-        t[1 + i, i] = 1.0
-        if i > 0:
-            t[i, i] = -1.0
+    t = np.vstack([np.zeros((1, n)), _floor_incidence(n)])
     minv = np.linalg.inv(mb)
     a = np.block([[np.zeros((n + 1, n + 1)), np.eye(n + 1)], [-minv @ kb, -minv @ cb]])
     b = np.vstack([np.zeros((n + 1, n)), -minv @ t])
@@ -131,96 +144,143 @@ class InteractionFeedForward:
         sp = self.specimen
         n = np.asarray(sp.masses).size
         coef = newmark.coefficients(self.dt)
-        b = pack_buildings([sp], [sp.platform])
-        slin = coef[newmark.MA0] * np.diag(b.m) + coef[newmark.A1] * b.c
-        a, bm, c, d = self.path
-        phi, g0, g1 = discretize(a, bm, self.dt, "foh")
+        m = np.diag(np.asarray(sp.masses, float))
+        c, k = np.asarray(sp.damping_matrix, float), np.asarray(sp.stiffness_matrix, float)
+        amap, emap, _ = newmark.linear_step_map(m, c, k, coef)  # emap per floor's base
+        # the storeys' residual r' on the floors enters like the base's −M ι: q' += −K_eff⁻¹ T r'
+        x = -np.linalg.solve(coef[newmark.MA0] * m + coef[newmark.A1] * c + k,
+                             _floor_incidence(n))
+        rmap = np.vstack([x, coef[newmark.A1] * x, coef[newmark.A0] * x])
+        a, b, cc, d = self.path
+        phi, g0, g1 = discretize(a, b, self.dt, "foh")
         ns = phi.shape[0]
+
+        def shadow() -> Shadow:
+            return Shadow(*(np.zeros(n) for _ in range(5)), np.zeros(ns))
+
+        contiguous = np.ascontiguousarray
         return InteractionArrays(
-            coef=coef, b=b, slin=np.ascontiguousarray(slin), st=building_state(n),
-            sc=building_state(n), ug=np.zeros(1), zero=np.zeros(n),
-            phi=np.ascontiguousarray(phi), g0=np.ascontiguousarray(g0),
-            g1=np.ascontiguousarray(g1), c=np.ascontiguousarray(c[0]),
-            d=np.ascontiguousarray(d[0]), x=np.zeros(ns), xs=np.zeros(ns), r=np.zeros(n),
-            rs=np.zeros(n), tmp=np.zeros(ns))
+            k1=np.array(sp.k1, float), fy=np.array(sp.fy, float),
+            alpha=np.array([float(sp.alpha)]), amap=contiguous(amap),
+            emap=contiguous(emap.sum(axis=1)), rmap=contiguous(rmap), phi=contiguous(phi),
+            g0=contiguous(g0), g1=contiguous(g1), c=contiguous(cc[0]), d=contiguous(d[0]),
+            now=shadow(), ahead=shadow(), z=np.zeros(3 * n), rt=np.zeros(n),
+            tmp=np.zeros(ns))
 
     @staticmethod
     def idle_arrays(dt: float) -> InteractionArrays:
         """Arrays of the kernels' types for a compensator without the feed-forward."""
         one = SimpleNamespace(masses=np.ones(1), k1=np.ones(1), fy=np.ones(1), alpha=0.0,
-                              n=1, platform="table", heights=np.ones(1),
                               stiffness_matrix=np.ones((1, 1)),
                               damping_matrix=np.zeros((1, 1)))
         path = SimpleNamespace(mass=1.0, loop_frequency=1.0, loop_damping=1.0)
         return InteractionFeedForward.design(one, path, dt).new_arrays()
 
 
-@njit(cache=True, nogil=True)
-def _shadow_step(arr, st, x, r, a_table: float, first: bool) -> float:
-    """The shadow ``st`` one step under the table's ``a_table``, ``G_r`` (state ``x``, last
-    residual ``r``) with it; returns ``δ_r`` (the last value if Newton fails: a held
-    prediction, never a stopped test)."""
-    b, tmp = arr.b, arr.tmp
-    n = b.m.size
+@njit(cache=True, nogil=True, inline="always")
+def _plastic_drift(drift: float, k1: float, fy: float, plastic: float) -> float:
+    """The bilinear storey's plastic drift after its return mapping at ``drift`` (the
+    elastic–perfectly-plastic branch of :func:`rtdst.substructures.hysteresis.bilinear_storeys`:
+    its residual ``V − k₁ Δ`` is ``−(1 − α) k₁`` times it)."""
+    trial = k1 * (drift - plastic)
+    if trial > fy:
+        return drift - fy / k1
+    if trial < -fy:
+        return drift + fy / k1
+    return plastic
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _shadow_step(arr, sh, a_table: float, first: bool) -> float:
+    """The shadow ``sh`` one step under the table's ``a_table`` and ``G_r`` with it; returns
+    ``δ_r``. The step's equation ``M a' + C v' + K₁ u' + T r(u') = −M 1 a_t'`` is solved by
+    fixed-point iteration on the residual ``r`` (each pass the Newmark map, exact for a given
+    ``r'``; the bilinear storeys' ``r = −(1 − α) k₁ Δ_p`` after their return mapping): it
+    contracts by about ``(1 − α) k₁ / (4 m / dt²)`` (1e-3 here) and takes one pass while no
+    storey yields. Not converged, the shadow holds (a held prediction, never a stopped
+    test)."""
+    z, rt, tmp = arr.z, arr.rt, arr.tmp
+    amap, emap, rmap, k1, fy = arr.amap, arr.emap, arr.rmap, arr.k1, arr.fy
+    phi, g0, g1, c, d = arr.phi, arr.g0, arr.g1, arr.c, arr.d
+    u, v, acc, plastic, r, x = sh
+    n = u.size
     ns = x.size
     if first:  # at rest: relative acceleration from equilibrium, nothing yielded
         for i in range(n):
-            st.u[i] = 0.0
-            st.v[i] = 0.0
-            st.a[i] = -a_table
-            st.plastic[i] = 0.0
-            st.work[9, i] = 0.0
+            u[i] = 0.0
+            v[i] = 0.0
+            acc[i] = -a_table
+            plastic[i] = 0.0
             r[i] = 0.0
         for i in range(ns):
             x[i] = 0.0
         return 0.0
-    arr.ug[0] = a_table
-    _, code = newton_buildings(arr.zero, arr.ug, arr.coef, TOLERANCE, MAX_ITERATIONS, b,
-                               arr.slin, st)
-    drift, shear = st.work[2], st.work[3]
-    for i in range(ns):
+    alpha = arr.alpha[0]
+    for i in range(n):
+        rt[i] = r[i]
+    converged = False
+    for _ in range(MAX_ITERATIONS):
+        for i in range(3 * n):
+            s = emap[i] * a_table
+            for j in range(n):
+                s += amap[i, j] * u[j] + amap[i, n + j] * v[j] + amap[i, 2 * n + j] * acc[j] \
+                    + rmap[i, j] * rt[j]
+            z[i] = s
+        change = 0.0
+        scale = 0.0
+        for i in range(n):
+            drift = z[i] - (z[i - 1] if i > 0 else 0.0)
+            new = -(1.0 - alpha) * k1[i] * _plastic_drift(drift, k1[i], fy[i], plastic[i])
+            change = max(change, abs(new - rt[i]))
+            scale = max(scale, abs(k1[i] * drift), abs(new))
+            rt[i] = new
+        if change <= TOLERANCE * scale:
+            converged = True
+            break
+    if converged:
+        for i in range(n):
+            u[i] = z[i]
+            v[i] = z[n + i]
+            acc[i] = z[2 * n + i]
+        for i in range(n):  # the storeys' plastic drifts committed
+            drift = z[i] - (z[i - 1] if i > 0 else 0.0)
+            plastic[i] = _plastic_drift(drift, k1[i], fy[i], plastic[i])
+    for i in range(ns):  # G_r over the step, r linear in between (FOH)
         s = 0.0
         for j in range(ns):
-            s += arr.phi[i, j] * x[j]
+            s += phi[i, j] * x[j]
         for j in range(n):
-            rj = shear[j] - b.k1[j] * drift[j] if code == OK else r[j]
-            s += arr.g0[i, j] * r[j] + arr.g1[i, j] * rj
+            s += g0[i, j] * r[j] + g1[i, j] * (rt[j] if converged else r[j])
         tmp[i] = s
+    out = 0.0
     for i in range(ns):
         x[i] = tmp[i]
-    out = 0.0
+        out += c[i] * x[i]
     for j in range(n):
-        if code == OK:
-            r[j] = shear[j] - b.k1[j] * drift[j]
-        out += arr.d[j] * r[j]
-    for i in range(ns):
-        out += arr.c[i] * x[i]
+        if converged:
+            r[j] = rt[j]
+        out += d[j] * r[j]
     return out
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def interaction_step(arr, a_table: float, first: bool) -> float:
     """The shadow and ``G_r`` to this step under the measured table acceleration; ``δ_r``
     now (m/s²)."""
-    return _shadow_step(arr, arr.st, arr.x, arr.r, a_table, first)
+    return _shadow_step(arr, arr.now, a_table, first)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def interaction_begin(arr) -> None:
     """Copy the shadow and ``G_r`` to their scratch (the start of a prediction)."""
-    st, sc = arr.st, arr.sc
-    for i in range(st.u.size):
-        sc.u[i] = st.u[i]
-        sc.v[i] = st.v[i]
-        sc.a[i] = st.a[i]
-        sc.plastic[i] = st.plastic[i]
-        sc.work[9, i] = st.work[9, i]
-        arr.rs[i] = arr.r[i]
-    for i in range(arr.x.size):
-        arr.xs[i] = arr.x[i]
+    now, ahead = arr.now, arr.ahead
+    for f in range(len(now)):
+        src, dst = now[f], ahead[f]
+        for i in range(src.size):
+            dst[i] = src[i]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def interaction_advance(arr, a_table: float) -> float:
     """The scratch copy one step on under a predicted table acceleration; ``δ̂_r`` then."""
-    return _shadow_step(arr, arr.sc, arr.xs, arr.rs, a_table, False)
+    return _shadow_step(arr, arr.ahead, a_table, False)
