@@ -9,7 +9,8 @@ chosen by ``[test.compensation] method``:
 - ``"polynomial"`` — :mod:`~rtdst.realtime.compensation.polynomial`: polynomial
   extrapolation by an adaptively estimated delay (:mod:`~rtdst.realtime.compensation.delay`);
 - ``"model"`` — :mod:`~rtdst.realtime.compensation.model`: the inverse of the identified
-  table model fed with the target predicted by the soil model (design §12.2), less what
+  table model fed with the target predicted by the soil model (design §12.2), less a
+  yielding specimen's pull (:mod:`~rtdst.realtime.compensation.interaction`) and what
   :mod:`~rtdst.realtime.compensation.disturbance` observes the model to miss (§12.6);
 - ``"none"`` — :mod:`~rtdst.realtime.compensation.none`: the desired command as it is.
 

@@ -24,8 +24,10 @@ Q₁ q``: on the full inverse's boosted lowest frequencies a varying gain would 
 table's displacement, which the table limits check.
 
 What the model and the outer loop still miss — a yielding specimen's force, design §12.6 —
-the disturbance observer of :mod:`~rtdst.realtime.compensation.disturbance` predicts over
-the same horizon, and ``Q₁`` of its prediction is taken off the command.
+is predicted over the same horizon and ``Q₁`` of the prediction taken off the command: the
+specimen's pull fed forward from its nominal model
+(:mod:`~rtdst.realtime.compensation.interaction`), and what is left as the disturbance
+observer of :mod:`~rtdst.realtime.compensation.disturbance` sees it.
 """
 
 from __future__ import annotations
