@@ -3,6 +3,7 @@ the robustness of the default compensation to a table that is not the one identi
 
     .venv/bin/python bench/bench_tracking.py [--json bench/results/tracking.json]
                                              [--grid-duration 12] [--baseline]
+                                             [--grid-record elcentro --grid-pga 0.07]
 
 1. **Cases** — each of the paper's seven load cases (paper §4.1) on the built-in system with
    its defaults (virtual lab, default compensation), real-time pacing off: S1's NRMS error,
@@ -11,9 +12,10 @@ the robustness of the default compensation to a table that is not the one identi
    benchmark against the target ``ü_g1 + ü_c1 + κ φ̈_c1`` (:mod:`rtdst.results.criteria`),
    and J2 against the loop's one-step-late ``table_desired`` as the issue measured it.
    ``--baseline`` repeats the cases with the polynomial method (the previous default).
-2. **Robustness** — El Centro 0.07 g, first ``--grid-duration`` s: the virtual lab's servo
-   frequency, servo damping and pure delay each at 0.7, 1 and 1.3 times the values the
-   default table model was identified on (the whole 3 × 3 × 3 grid), compensation unchanged.
+2. **Robustness** — El Centro 0.07 g (``--grid-record``, ``--grid-pga``), first
+   ``--grid-duration`` s: the virtual lab's servo frequency, servo damping and pure delay
+   each at 0.7, 1 and 1.3 times the values the default table model was identified on (the
+   whole 3 × 3 × 3 grid), compensation unchanged.
 
 Targets (design §12.5): S1 NRMS ≤ 3 %, |peak error| ≤ 1 %, |lag| ≤ 0.5 ms; table |J1| ≤ 0.5 ms,
 J2 ≤ 5 %; on the grid S1 NRMS ≤ 6 % and no instability. The JSON says which are met.
@@ -122,9 +124,9 @@ def run_cases(method: str | None) -> list[dict]:
     return rows
 
 
-def run_grid(duration: float) -> list[dict]:
-    base = with_overrides(paper_config(), {"ground_motion.record": "elcentro",
-                                           "ground_motion.pga_g": 0.07,
+def run_grid(duration: float, record: str = "elcentro", pga: float = 0.07) -> list[dict]:
+    base = with_overrides(paper_config(), {"ground_motion.record": record,
+                                           "ground_motion.pga_g": pga,
                                            "ground_motion.duration": duration})
     model = build(base)
     exc = excitation_for(model)
@@ -157,7 +159,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
     parser.add_argument("--grid-duration", type=float, default=12.0,
-                        help="s of El Centro for the robustness grid")
+                        help="s of the record for the robustness grid")
+    parser.add_argument("--grid-record", default="elcentro",
+                        help="record of the robustness grid (a paper record)")
+    parser.add_argument("--grid-pga", type=float, default=0.07,
+                        help="its peak ground acceleration, g")
     parser.add_argument("--baseline", action="store_true",
                         help="also run the cases with the polynomial method")
     args = parser.parse_args()
@@ -168,8 +174,9 @@ def main() -> None:
     if args.baseline:
         print("the same with the polynomial method (previous default):")
         baseline = run_cases("polynomial")
-    print(f"robustness grid (El Centro 0.07 g, {args.grid_duration:g} s):")
-    grid = run_grid(args.grid_duration)
+    print(f"robustness grid ({args.grid_record} {args.grid_pga:g} g, "
+          f"{args.grid_duration:g} s):")
+    grid = run_grid(args.grid_duration, args.grid_record, args.grid_pga)
     summary = {
         "cases_meeting_every_target": [c["case"] for c in cases if all(c["met"].values())],
         "targets_met_by_case": {c["case"]: c["met"] for c in cases},
@@ -186,7 +193,8 @@ def main() -> None:
         "benchmark": "tracking of the paper's seven cases (default settings, real time off) "
                      "and robustness grid of the default compensation",
         "targets": TARGETS, "summary": summary, "cases": cases, "baseline": baseline,
-        "grid": {"record": "elcentro", "pga_g": 0.07, "duration_s": args.grid_duration,
+        "grid": {"record": args.grid_record, "pga_g": args.grid_pga,
+                 "duration_s": args.grid_duration,
                  "points": grid},
         "wall_s": time.perf_counter() - t0, "machine": machine(),
     }
