@@ -19,12 +19,11 @@ configuration, average-acceleration Newmark as the numerical buildings step) dri
 measured table acceleration, so its storeys yield when the specimen's do. Each step is the
 Newmark map of the elastic building under the residual at its end, iterated on that
 residual (``r = −(1 − α) k₁ Δ_p`` of the storeys' return mapping): one pass while no storey
-yields, a few while one does. Over the horizon the
-shadow is advanced on a scratch copy with the target the compensator predicts (the table
-is meant to follow it), and ``G_r`` with it: ``δ̂_r(t + H)``. Nothing here feeds the
-*measured* force back — ``r`` moves only while a storey yields (``∂r/∂Δ = −(1 − α) k₁``)
-and not with the table's acceleration (``F_q → −M_s a_t``, design §12.5); an elastic
-specimen gives ``δ_r = 0`` exactly.
+yields, a few while one does. Over the horizon the shadow is advanced on a scratch copy
+with the target the compensator predicts (the table is meant to follow it), and ``G_r``
+with it: ``δ̂_r(t + H)``. Nothing here feeds the *measured* force back — ``r`` moves only
+while a storey yields (``∂r/∂Δ = −(1 − α) k₁``) and not with the table's acceleration
+(``F_q → −M_s a_t``, design §12.5); an elastic specimen gives ``δ_r = 0`` exactly.
 
 :func:`interaction_step` (numba, no allocation) advances the shadow and ``G_r`` to this
 step and returns ``δ_r`` now; :func:`interaction_begin` copies both to scratch and
