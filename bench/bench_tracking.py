@@ -3,20 +3,26 @@ the robustness of the default compensation to a table that is not the one identi
 
     .venv/bin/python bench/bench_tracking.py [--json bench/results/tracking.json]
                                              [--grid-duration 12] [--baseline]
+                                             [--rocking base_shear]
 
 1. **Cases** — each of the paper's seven load cases (paper §4.1) on the built-in system with
    its defaults (virtual lab, default compensation), real-time pacing off: S1's NRMS error,
    peak error and lag against the monolithic simulation (top displacement, top acceleration,
    base shear; :func:`rtdst.results.compare`) and the table's tracking — J1–J3 of the RTHS
-   benchmark against the target ``ü_g1 + ü_c1 + κ φ̈_c1`` (:mod:`rtdst.results.criteria`),
-   and J2 against the loop's one-step-late ``table_desired`` as the issue measured it.
-   ``--baseline`` repeats the cases with the polynomial method (the previous default).
+   benchmark against the target ``ü_g1 + ü_c1 + K[φ̈_c1]`` (:mod:`rtdst.results.criteria`),
+   J2 against the loop's one-step-late ``table_desired`` as the issue measured it, and
+   ``J2_achieved``: the NRMS of the table's *true* acceleration (the virtual lab's, without
+   its sensors' noise) against the target — the tracking alone (design §12.7).
+   ``--baseline`` repeats the cases with the polynomial method (the previous default);
+   ``--rocking NAME`` repeats them with another rocking equivalence (``base_shear``: the
+   paper's κ, design §2.7).
 2. **Robustness** — El Centro 0.07 g, first ``--grid-duration`` s: the virtual lab's servo
    frequency, servo damping and pure delay each at 0.7, 1 and 1.3 times the values the
    default table model was identified on (the whole 3 × 3 × 3 grid), compensation unchanged.
 
 Targets (design §12.5): S1 NRMS ≤ 3 %, |peak error| ≤ 1 %, |lag| ≤ 0.5 ms; table |J1| ≤ 0.5 ms,
-J2 ≤ 5 %; on the grid S1 NRMS ≤ 6 % and no instability. The JSON says which are met.
+J2 ≤ 5 % (measured) and J2_achieved ≤ 5 % (true); on the grid S1 NRMS ≤ 6 % and no
+instability. The JSON says which are met.
 Deterministic (seeded noise); the machine may be shared, so only the wall times vary.
 """
 
@@ -43,7 +49,8 @@ from rtdst.results.criteria import criteria, tracking_criteria
 from rtdst.workflow import build, excitation_for, run_test, simulate
 
 TARGETS = {"s1_nrms_pct": 3.0, "s1_peak_error_pct": 1.0, "s1_lag_ms": 0.5,
-           "table_delay_ms": 0.5, "table_nrms_pct": 5.0, "grid_s1_nrms_pct": 6.0}
+           "table_delay_ms": 0.5, "table_nrms_pct": 5.0, "table_nrms_achieved_pct": 5.0,
+           "grid_s1_nrms_pct": 6.0}
 
 
 def _scores(ts, sim, cfg) -> dict:
@@ -77,7 +84,7 @@ def _scores(ts, sim, cfg) -> dict:
         "table": {"J1_ms": crit["J1"], "J2_pct": crit["J2"], "J3_pct": crit["J3"],
                   "J2_vs_table_desired_pct": loop["J2"], "J2_sensor_floor_pct": floor,
                   "J2_tracking_share_pct": float(np.sqrt(max(crit["J2"]**2 - floor**2, 0.0))),
-                  "J2_in_band_pct": in_band["J2"]},
+                  "J2_in_band_pct": in_band["J2"], "J2_achieved_pct": crit["J2_achieved"]},
         "criteria": {k: v for k, v in crit.items() if k.startswith("J")},
         "completed": not bool(crit["partial"]),
         "stopped_because": crit["stopped_because"],
@@ -90,15 +97,18 @@ def _worst(scores: dict) -> dict:
             "s1_peak_error_pct": max(abs(m["peak_error_pct"]) for m in s1),
             "s1_lag_ms": max(abs(m["lag_ms"]) for m in s1),
             "table_delay_ms": abs(scores["table"]["J1_ms"]),
-            "table_nrms_pct": scores["table"]["J2_pct"]}
+            "table_nrms_pct": scores["table"]["J2_pct"],
+            "table_nrms_achieved_pct": scores["table"]["J2_achieved_pct"]}
 
 
-def run_cases(method: str | None) -> list[dict]:
+def run_cases(method: str | None, rocking: str | None = None) -> list[dict]:
     rows = []
     for record, pga in PAPER_PROGRAMME:
         over = {"ground_motion.record": record, "ground_motion.pga_g": pga}
         if method is not None:
             over["test.compensation.method"] = method
+        if rocking is not None:
+            over["test.rocking_equivalence"] = rocking
         cfg = with_overrides(paper_config(), over)
         model = build(cfg)
         exc = excitation_for(model)
@@ -110,14 +120,16 @@ def run_cases(method: str | None) -> list[dict]:
         worst = _worst(scores)
         met = {k: bool(worst[k] <= TARGETS[k]) for k in worst}
         rows.append({"case": f"{record}-{pga:g}g", "method": cfg.test.compensation.method,
-                     **scores, "worst": worst, "met": met, "test_wall_s": wall})
+                     "rocking_equivalence": cfg.test.rocking_equivalence, **scores,
+                     "worst": worst, "met": met, "test_wall_s": wall})
         print(f"{record:10s} {pga:4.2f} g [{cfg.test.compensation.method}]: S1 NRMS ≤ "
               f"{worst['s1_nrms_pct']:5.2f} %, |peak err| ≤ {worst['s1_peak_error_pct']:4.2f} %,"
               f" |lag| ≤ {worst['s1_lag_ms']:5.2f} ms; table J1 {scores['table']['J1_ms']:+.2f}"
               f" ms, J2 {scores['table']['J2_pct']:5.2f} % (sensors alone "
               f"{scores['table']['J2_sensor_floor_pct']:4.2f} %, tracking's share "
               f"{scores['table']['J2_tracking_share_pct']:4.2f} %, in band "
-              f"{scores['table']['J2_in_band_pct']:4.2f} %)  [{wall:.1f} s]",
+              f"{scores['table']['J2_in_band_pct']:4.2f} %), J2_achieved "
+              f"{scores['table']['J2_achieved_pct']:4.2f} %  [{wall:.1f} s]",
               flush=True)
     return rows
 
@@ -160,6 +172,9 @@ def main() -> None:
                         help="s of El Centro for the robustness grid")
     parser.add_argument("--baseline", action="store_true",
                         help="also run the cases with the polynomial method")
+    parser.add_argument("--rocking", default=None,
+                        help="also run the cases with this rocking equivalence (base_shear: "
+                             "the paper's)")
     args = parser.parse_args()
     t0 = time.perf_counter()
     print("the seven paper cases, default settings:")
@@ -168,6 +183,10 @@ def main() -> None:
     if args.baseline:
         print("the same with the polynomial method (previous default):")
         baseline = run_cases("polynomial")
+    other = None
+    if args.rocking:
+        print(f"the same with rocking_equivalence = {args.rocking!r}:")
+        other = run_cases(None, args.rocking)
     print(f"robustness grid (El Centro 0.07 g, {args.grid_duration:g} s):")
     grid = run_grid(args.grid_duration)
     summary = {
@@ -186,6 +205,7 @@ def main() -> None:
         "benchmark": "tracking of the paper's seven cases (default settings, real time off) "
                      "and robustness grid of the default compensation",
         "targets": TARGETS, "summary": summary, "cases": cases, "baseline": baseline,
+        "other_rocking": other,
         "grid": {"record": "elcentro", "pga_g": 0.07, "duration_s": args.grid_duration,
                  "points": grid},
         "wall_s": time.perf_counter() - t0, "machine": machine(),

@@ -111,3 +111,43 @@ def test_a_stopped_test_is_compared_over_its_samples_and_marked_partial(simulati
     other = simulation.copy(deep=True)
     other["ground_acceleration"] = other["ground_acceleration"] * 2.0
     assert "scaling" in criteria_block(full, other)["error"]
+
+
+def test_j2_achieved_is_the_true_tables_nrms(simulation):
+    """``J2_achieved`` scores the table's true acceleration, J2 the measured one: a true
+    table ``(1 + ε)`` × the target read through white noise of RMS ``σ`` gives
+    ``J2_achieved = 100 ε`` exactly and ``J2 = 100 √(ε² + σ²/rms²)`` (noise independent of
+    the motion; within 2 % at 2049 samples); without the truth there is no ``J2_achieved``."""
+    from rtdst.results.criteria import criteria
+
+    ts = _as_test(simulation, 1.01)
+    target = ts["table_target"].values
+    rms = float(np.sqrt(np.mean(target**2)))
+    sigma = 0.03 * rms
+    truth = ts["table_achieved"].values.copy()
+    ts["table_achieved_true"] = ("time", truth)
+    ts["table_achieved"] = ("time", truth + sigma * np.random.default_rng(5).standard_normal(
+        truth.size))
+    crit = criteria(ts, simulation)
+    assert crit["J2_achieved"] == pytest.approx(1.0, rel=1e-9)
+    assert crit["J2"] == pytest.approx(100 * np.hypot(0.01, 0.03), rel=0.02)
+    assert "J2_achieved" not in criteria(_as_test(simulation, 1.01), simulation)
+
+
+def test_a_virtual_lab_records_the_true_table_acceleration(simulation):
+    """The default virtual lab (noise 0.01 m/s², 16-bit LSB) on 2 s of El Centro: the record
+    holds the table's true acceleration; the measured minus the true is the sensors' noise,
+    RMS within 10 % of ``√(σ² + q²/12)``; ``J2_achieved`` < J2."""
+    from rtdst.config import paper_config, with_overrides
+    from rtdst.results.criteria import criteria
+    from rtdst.workflow import build, run_test
+
+    cfg = with_overrides(paper_config(), {"soil.dimension": 2, "soil.element_size": 2.0,
+                                          "ground_motion.duration": 2.0})
+    ts = run_test(build(cfg))
+    lab = cfg.test.virtual_lab
+    noise = ts["table_achieved"].values - ts["table_achieved_true"].values
+    floor = float(np.sqrt(lab.noise_rms**2 + lab.lsb**2 / 12.0))
+    assert float(np.sqrt(np.mean(noise**2))) == pytest.approx(floor, rel=0.1)
+    crit = criteria(ts, simulation)
+    assert crit["J2_achieved"] < crit["J2"]

@@ -91,7 +91,8 @@ def run_test(model: SystemModel, motion: Record | Excitation | None = None, *,
         compensation = compensation.model_copy(update={"method": "none"})
     test = PartitionedTest(model, exc, lab, coupling=tc.coupling, compensation=compensation,
                            table_model=getattr(tc, "table_model", None),
-                           limits=table_limits(cfg), force=tc.force)
+                           limits=table_limits(cfg), force=tc.force,
+                           rocking=(tc.rocking_equivalence, tc.rocking_damping_floor))
     step = test.step
     if progress is not None and not realtime:
         every = max(1, test.n_steps // 50)

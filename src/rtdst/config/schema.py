@@ -397,9 +397,18 @@ class Compensation(_Section):
 
 
 class RealTimeTest(_Section):
-    """The real-time test (paper §3.4, design §2.5, §2.7)."""
+    """The real-time test (paper §3.4, design §2.5, §2.7).
+
+    ``rocking_equivalence`` how the horizontal table stands in for the platform's rocking
+    (design §2.7, ``rtdst.realtime.rocking``): ``modal`` (default) a filter on φ̈ exact for
+    the top floor of a linear specimen, ``κ_n`` at each mode, its poles damped to at least
+    ``rocking_damping_floor`` (0 = exact; design §12.8); ``base_shear`` the paper's
+    ``κ = Σ m h / Σ m``; ``first_mode`` ``κ_1``. Ignored by a lab that applies the rocking.
+    """
 
     coupling: Literal["paper", "stabilised"] = "stabilised"
+    rocking_equivalence: Literal["modal", "base_shear", "first_mode"] = "modal"
+    rocking_damping_floor: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.05
     lab: Literal["virtual", "ideal", "replay", "network"] = "virtual"
     replay_file: str | None = None
     overrun_periods: Annotated[float, Field(gt=0.0, le=1e6)] = 1.0

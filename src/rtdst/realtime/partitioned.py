@@ -2,9 +2,9 @@
 
 One step ``k`` of the loop, at ``t_k``::
 
-    1. table  ← c_k = ü_g1(t_k) + ü_c1 + κ φ̈_c1          (soil output of step k−1: the lag)
+    1. table  ← c_k = ü_g1(t_k) + ü_c1 + r_1,  r_1 = K[φ̈_c1]  (soil output of step k−1: the lag)
     2. lab    → a_1 measured (absolute floor accelerations of the physical building S1)
-               a_1 += (h − κ) φ̈_c1                      (rocking-equivalence correction §2.7)
+               a_1 += h φ̈_c1 − r_1                     (rocking-equivalence correction §2.7)
     3. S2     ← base ü_g2(t_k) + ü_c2 + h φ̈_c2, one Newmark–Newton step → a_2   (Eq. 9–10)
     4. soil   ← u_k = [g(t_k), V_p, Mot_p per platform], V = Σ m a, Mot = Σ m h a  (Eq. 8)
                exact FOH state-space step x_{k−1} → x_k, output ü_c, φ̈_c at t_k
@@ -47,6 +47,7 @@ from rtdst.lab.stopping import LabStop
 from rtdst.motion import Excitation
 from rtdst.realtime.compensation import Compensator, CompensatorContext, build_compensator
 from rtdst.realtime.executive import prefaulted
+from rtdst.realtime.rocking import Equivalence, RockingEquivalence, rocking_step
 from rtdst.realtime.soil_step import SoilStateSpace
 from rtdst.solvers import newmark
 from rtdst.solvers.bundles import building_state, pack_buildings
@@ -63,8 +64,8 @@ from rtdst.substructures.building import ShearBuilding
 Coupling = Literal["paper", "stabilised"]
 
 # slots of the parameter vector
-_TOL, _MAXIT, _KAPPA, _EXACT, _STAB, _PHYS = range(6)
-_NPAR = 6
+_TOL, _MAXIT, _EXACT, _STAB, _PHYS = range(5)
+_NPAR = 5
 # fixed record columns; per-platform and per-floor blocks follow (see PartitionedTest.columns)
 FIXED_COLUMNS = ("desired", "sent", "achieved", "delay", "gain", "iterations")
 _DESIRED, _SENT, _ACHIEVED, _DELAY, _GAIN, _ITERS = range(6)
@@ -103,7 +104,8 @@ def spectral_radius(model: SystemModel, coupling: Coupling, dt: float,
 
     The loop state ``[x_soil, u_{k−1}, (ü_c, φ̈_c)_{k−1}, (q, q̇, q̈)_j]`` maps linearly onto
     itself over one step with no ground motion; its largest eigenvalue modulus decides
-    stability (> 1: the test diverges).
+    stability (> 1: the test diverges). The table carries the paper's ``κ φ̈`` here: the
+    states of a filtered rocking equivalence (design §2.7) are not part of the map.
     """
     ss = soil_state_space(model, coupling, dt, physical or "")
     phi, g0, g1, c_out, d_out = ss.discrete_matrices()
@@ -171,7 +173,9 @@ def spectral_radius(model: SystemModel, coupling: Coupling, dt: float,
 class LoopLive(NamedTuple):
     """The loop's live arrays: soil ``state``, soil input of the last and this step
     (``u_prev``, ``u_now``), soil output ``y``, each platform's last ``(ü_c, φ̈_c)`` (``lag``),
-    ``cmd`` = (command to send, desired command, rocking acceleration), and scratch."""
+    ``cmd`` = (command to send, desired command, rocking acceleration φ̈, its equivalent
+    translation ``r = K[φ̈]``), the rocking equivalence's sections and state
+    (:mod:`rtdst.realtime.rocking`), and scratch."""
 
     state: np.ndarray
     u_prev: np.ndarray
@@ -183,6 +187,8 @@ class LoopLive(NamedTuple):
     uknown: np.ndarray
     soil_rhs: np.ndarray
     zero_ug: np.ndarray
+    rock_sos: np.ndarray
+    rock_state: np.ndarray
 
 
 class CoupledScratch(NamedTuple):
@@ -350,11 +356,11 @@ def _implicit_buildings_and_soil(k, par, coef, ug, live, kgrp, b, st, imp):
 @njit(cache=True, nogil=True, inline="always")
 def _physical_building(k, meas, par, g, live, phys_m, phys_h, row, col):
     """Step 2: the soil input of step ``k`` from the load groups and the physical building's
-    measured floor accelerations, corrected for the rocking equivalence (design §2.7)."""
-    u_now, lag = live.u_now, live.lag
+    measured floor accelerations, corrected for the rocking equivalence (design §2.7): the
+    table carried ``r = K[φ̈]`` (``live.cmd[3]``) where floor i should feel ``h_i φ̈``."""
+    u_now, lag, rock = live.u_now, live.lag, live.cmd[3]
     n_p = phys_m.size
     kgrp = g.shape[1]
-    kappa = par[_KAPPA]
     pp = int(par[_PHYS])
     for j in range(u_now.size):
         u_now[j] = 0.0
@@ -364,7 +370,7 @@ def _physical_building(k, meas, par, g, live, phys_m, phys_h, row, col):
         a = meas[i]
         row[col + i] = a
         if par[_EXACT] == 0.0:
-            a += (phys_h[i] - kappa) * lag[pp, 1]
+            a += phys_h[i] * lag[pp, 1] - rock
         row[col + n_p + i] = a
         row[col + 2 * n_p + i] = meas[n_p + 3 + i]
         if par[_STAB] != 0.0:
@@ -481,14 +487,15 @@ def _make_loop_step(soil_step, soil_output, soil_propagate, soil_complete, compe
             else:
                 soil_step(*soil_arrays, live.state, live.u_prev, live.u_now, live.y)
         finite = _record_soil(kgrp, live, row)
-        # 5. the next table command ü_g1 + ü_c + κ φ̈_c, compensated from what was sent at
+        # 5. the next table command ü_g1 + ü_c + K[φ̈_c], compensated from what was sent at
         # k and what the table achieved (the last step only updates the estimates)
         pp = int(par[_PHYS])
         achieved = meas[phys_m.size]
         sent = cmd[0]
         last = k + 1 >= ug.shape[0]
+        cmd[3] = rocking_step(live.rock_sos, live.rock_state, lag[pp, 1])
         if not last:
-            cmd[1] = ug[k + 1, pp] + lag[pp, 0] + par[_KAPPA] * lag[pp, 1]
+            cmd[1] = ug[k + 1, pp] + lag[pp, 0] + cmd[3]
             cmd[2] = lag[pp, 1]
         command = compensate(k, cmd[1], achieved, sent, comp)
         if not last:
@@ -573,13 +580,15 @@ class PartitionedTest:
 
     ``step(k)`` performs paper §3.4 steps 1–5 for step ``k`` (command the lab, measure, the
     numerical substructures, the soil, the next command); :mod:`rtdst.realtime.executive`
-    calls it at the loop rate. Every history is written into :attr:`rec`.
+    calls it at the loop rate. Every history is written into :attr:`rec`. ``rocking`` the
+    rocking equivalence and its damping floor (:mod:`rtdst.realtime.rocking`, design §2.7).
     """
 
     def __init__(self, model: SystemModel, excitation: Excitation, lab: Lab, *,
                  coupling: Coupling = "stabilised", compensation: Compensation | None = None,
                  table_model: object | None = None, limits: TableLimits | None = None,
-                 force: bool = False) -> None:
+                 force: bool = False,
+                 rocking: tuple[Equivalence, float] = ("modal", 0.05)) -> None:
         self.physical = _physical_of(model)
         self.model, self.excitation, self.lab, self.coupling = model, excitation, lab, coupling
         self.numerical = [b for b in model.buildings if b.role != "physical"]
@@ -588,6 +597,10 @@ class PartitionedTest:
             raise ValueError(f"excitation step {dt:g} s differs from the model's {model.dt:g} s")
         self.dt = dt
         self.exact_rocking = bool(lab.applies_rocking)
+        #: the table's stand-in for the rocking (design §2.7); a lab that applies the rocking
+        #: loads the floors by ``m_i (h_i − κ) φ̈`` over the paper's ``κ φ̈`` on the table
+        self.rocking = RockingEquivalence.design(
+            self.physical, "base_shear" if self.exact_rocking else rocking[0], dt, rocking[1])
         self._check_stability(force)
         self.ss = soil_state_space(model, coupling, dt, self.physical.name)
         names = model.platform_names
@@ -599,8 +612,9 @@ class PartitionedTest:
         live = self._live
         self.compensator: Compensator = build_compensator(CompensatorContext(
             dt=dt, n_steps=self.n_steps, excitation=excitation, platform=int(self.par[_PHYS]),
-            kappa=self.physical.kappa, soil=self.ss,
-            live={"state": live.state, "u_now": live.u_now, "lag": live.lag},
+            rocking=self.rocking, soil=self.ss,
+            live={"state": live.state, "u_now": live.u_now, "lag": live.lag, "cmd": live.cmd,
+                  "rock_state": live.rock_state},
             settings=compensation or Compensation(), table_model=table_model))
         #: the kernel's arguments after ``(k, meas)``, in the order of :data:`LOOP_FIELDS`
         self._bundles = (*bundles, self.compensator.arrays, self.rec)
@@ -614,6 +628,8 @@ class PartitionedTest:
         self.stop = LabStop(lab, self.setup.limits, dt)
         #: storey shears the lab reports (an emulation knows its springs), else None
         self.lab_shear: np.ndarray | None = None
+        #: the table's true acceleration where the lab knows it (an emulation), else None
+        self.table_truth: np.ndarray | None = None
         self.status_text = ""
 
     def _check_stability(self, force: bool) -> None:
@@ -631,7 +647,6 @@ class PartitionedTest:
         an = self.model.config.analysis
         par = np.zeros(_NPAR)
         par[[_TOL, _MAXIT]] = (an.newton_tolerance, an.max_newton_iterations)
-        par[_KAPPA] = self.physical.kappa
         par[_EXACT] = float(self.exact_rocking)
         par[_STAB] = float(self.coupling == "stabilised")
         par[_PHYS] = self.model.platform_names.index(self.physical.platform)
@@ -646,9 +661,10 @@ class PartitionedTest:
         b = pack_buildings(self.numerical, names)
         nb = b.nb
         live = LoopLive(state=ss.new_state(), u_prev=np.zeros(ss.n_in), u_now=np.zeros(ss.n_in),
-                        y=np.zeros(ss.n_out), lag=np.zeros((npl, 2)), cmd=np.zeros(3),
+                        y=np.zeros(ss.n_out), lag=np.zeros((npl, 2)), cmd=np.zeros(4),
                         ypre=np.zeros(ss.n_out), uknown=np.zeros(ss.n_in),
-                        soil_rhs=np.zeros(nb), zero_ug=np.zeros(npl))
+                        soil_rhs=np.zeros(nb), zero_ug=np.zeros(npl),
+                        rock_sos=self.rocking.sos, rock_state=self.rocking.new_state())
         imp = CoupledScratch(e_out=np.ascontiguousarray(ss.E),
                              jac=np.zeros((nb + 2 * npl, nb + 2 * npl)),
                              zvec=np.zeros(nb + 2 * npl), yacc=np.zeros(2 * npl))
@@ -668,8 +684,10 @@ class PartitionedTest:
         self.lab.open(self.setup)
         if hasattr(self.lab, "storey_shear"):
             self.lab_shear = prefaulted(self.n_steps, self.physical.n)
+        if hasattr(self.lab, "truth"):
+            self.table_truth = prefaulted(self.n_steps)
         first = float(self.excitation.platform[0, int(self.par[_PHYS])])
-        self._live.cmd[:] = (first, first, 0.0)
+        self._live.cmd[:] = (first, first, 0.0, 0.0)
         self.rec[0, _DESIRED] = first
 
     def _warm_kernel(self) -> None:
@@ -692,6 +710,8 @@ class PartitionedTest:
         code = self._entry(k, m.buffer, self._frame)
         if self.lab_shear is not None:
             self.lab_shear[k] = lab.storey_shear
+        if self.table_truth is not None:
+            self.table_truth[k] = lab.truth.buffer[self.physical.n]
         if code != OK:
             raise FloatingPointError(f"step {k} (t = {k * self.dt:.4f} s), numerical "
                                      f"buildings: {describe(code)}")

@@ -36,7 +36,7 @@ def result_of_test(test: PartitionedTest, outcome: RunOutcome) -> SimulationResu
             ("time", f"{test.physical.name}_storey"), inertial,
             {"units": "N", "long_name": "storey shear from the corrected measured "
              "accelerations, −Σ_{k≥i} m_k a_k (spring + damping)"}),
-        **_loop_signals(test, rec), **_soil_signals(rec, cols),
+        **_loop_signals(test, rec), **_soil_signals(rec, cols), **_table_truth(test, done),
         "step_compute_us": (("time",), outcome.compute_us,
                             {"units": "us", "long_name": "compute time of the loop step"}),
         "step_lateness_us": (("time",), outcome.lateness_us,
@@ -86,11 +86,12 @@ def _loop_signals(test: PartitionedTest, rec: np.ndarray) -> dict[str, tuple]:
 
     return {
         "table_desired": series("desired", "m/s2",
-                                "table command before compensation (ü_g1 + ü_c + κ φ̈_c)"),
+                                "table command before compensation (ü_g1 + ü_c + K[φ̈_c])"),
         "table_target": (("time",), exc.platform[:done, pp] + plat[:, 2 * pp]
-                         + test.physical.kappa * plat[:, 2 * pp + 1],
+                         + test.rocking.apply(plat[:, 2 * pp + 1]),
                          {"units": "m/s2", "long_name": "what the numerical substructures ask "
-                          "the table for at t_k, ü_g1 + ü_c1 + κ φ̈_c1 (design §12.4)"}),
+                          "the table for at t_k, ü_g1 + ü_c1 + K[φ̈_c1], K the rocking "
+                          "equivalence (design §2.7, §12.4)"}),
         "table_command": series("sent", "m/s2", "table command sent (compensated)"),
         "table_achieved": series("achieved", "m/s2", "measured table acceleration"),
         "delay_estimate": series("delay", "s", "on-line delay estimate"),
@@ -102,6 +103,16 @@ def _loop_signals(test: PartitionedTest, rec: np.ndarray) -> dict[str, tuple]:
             {"units": "m/s2", "long_name": "absolute floor acceleration as measured "
              "(before the rocking correction)"}),
     }
+
+
+def _table_truth(test: PartitionedTest, done: int) -> dict[str, tuple]:
+    """The table's true acceleration (no sensor noise), where the lab knows it: an emulation
+    (design §12.7)."""
+    if test.table_truth is None:
+        return {}
+    return {"table_achieved_true": (("time",), test.table_truth[:done].copy(), {
+        "units": "m/s2", "long_name": "achieved table acceleration as the virtual lab made it "
+        "(no sensor noise or quantisation)"})}
 
 
 def _soil_signals(rec: np.ndarray, cols) -> dict[str, tuple]:
@@ -146,7 +157,9 @@ def _meta(test: PartitionedTest, rec: np.ndarray) -> dict[str, object]:
         "physical": phys.name,
         "shear_source": ("inertial (−Σ m a of the measured accelerations)"
                          if test.lab_shear is None else "storey springs reported by the lab"),
-        "rocking": "exact (emulated)" if test.exact_rocking else "κ equivalence (design §2.7)",
+        "rocking": ("exact (emulated)" if test.exact_rocking
+                    else f"{test.rocking.name} equivalence (design §2.7)"),
+        "rocking_equivalence": test.rocking.name,
     }
 
 

@@ -8,6 +8,11 @@ With ``x_d`` the desired and ``x_a`` the achieved signal (``rms`` over the sampl
     J2 = 100 · rms(x_a − x_d) / rms(x_d)      normalised RMS tracking error (%)
     J3 = 100 · max|x_a − x_d| / max|x_d|      peak tracking error (%)
 
+J2 is the benchmark's, on the *measured* table acceleration (its sensors' noise included).
+Where the lab knows the truth (a virtual lab records ``table_achieved_true``),
+``J2_achieved`` is the same NRMS of the true table acceleration: the tracking alone
+(design §12.7). It is not one of the benchmark's criteria.
+
 J1–J3 are taken on the table: its measured acceleration against the *target* — the motion
 the numerical substructures ask for at the same instant, ``ü_g1 + ü_c1 + κ φ̈_c1`` at ``t_k``
 (not the loop's one-step-late ``table_desired``). J4–J9 score the structure against the
@@ -88,7 +93,8 @@ def criteria(test: xr.Dataset, reference: xr.Dataset | None = None,
     """J1–J9 of a test (J4–J9 only with a ``reference`` simulation), in a JSON-ready dict.
 
     ``building`` defaults to the test's physical building (``attrs["physical"]``). Keys:
-    ``J1`` … ``J9``, ``floors`` (per-floor displacement NRMS and peak errors), ``samples``,
+    ``J1`` … ``J9``, ``J2_achieved`` (virtual lab only: the true table acceleration's NRMS
+    against the target), ``floors`` (per-floor displacement NRMS and peak errors), ``samples``,
     ``span_s``, ``partial`` (the test stopped before the reference's end, or is shorter; with
     ``notes`` saying so, :func:`rtdst.results.comparison_checks`), ``stopped_because``. Runs
     that are not comparable (record, scaling, rate) raise ``ValueError``.
@@ -100,6 +106,8 @@ def criteria(test: xr.Dataset, reference: xr.Dataset | None = None,
     out: dict[str, Any] = tracking_criteria(table_target(test), test["table_achieved"].values,
                                             dt)
     n = time.size
+    if "table_achieved_true" in test:
+        out["J2_achieved"] = nrms_error(table_target(test), test["table_achieved_true"].values)
     out["samples"] = n
     out["partial"] = not attr_flag(test, "completed", default=True)
     if reference is not None:

@@ -28,6 +28,7 @@ import numpy as np
 if TYPE_CHECKING:
     from rtdst.config.schema import Compensation
     from rtdst.motion import Excitation
+    from rtdst.realtime.rocking import RockingEquivalence
     from rtdst.realtime.soil_step import SoilStateSpace
 
 
@@ -36,10 +37,13 @@ class CompensatorContext:
     """What a compensator may know of the test it compensates.
 
     ``dt`` loop step; ``n_steps`` steps of the test; ``excitation`` the whole input (the
-    record ahead is known); ``platform`` index of the physical building's platform; ``kappa``
-    its rocking-equivalence height; ``soil`` the loop's soil state-space model; ``live`` the
-    loop's live arrays, by reference (at least ``state`` soil state, ``u_now`` soil input,
-    ``lag`` the platforms' last ``(ü_c, φ̈_c)``); ``settings`` the ``[test.compensation]``
+    record ahead is known); ``platform`` index of the physical building's platform;
+    ``rocking`` its rocking equivalence (:class:`~rtdst.realtime.rocking.RockingEquivalence`,
+    design §2.7); ``soil`` the loop's soil state-space model; ``live`` the loop's live arrays,
+    by reference (at least ``state`` soil state, ``u_now`` soil input, ``lag`` the platforms'
+    last ``(ü_c, φ̈_c)``, ``cmd`` whose ``[3]`` is the table's rocking term ``r = K[φ̈_c]`` of
+    this step, ``rock_state`` the equivalence filter's state after it); ``settings`` the
+    ``[test.compensation]``
     section; ``table_model`` the ``[test.table_model]`` section, or None.
     """
 
@@ -47,7 +51,7 @@ class CompensatorContext:
     n_steps: int
     excitation: Excitation
     platform: int
-    kappa: float
+    rocking: RockingEquivalence
     soil: SoilStateSpace
     live: dict[str, np.ndarray]
     settings: Compensation

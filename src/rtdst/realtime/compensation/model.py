@@ -3,11 +3,12 @@
 The command for step ``k+1`` is the identified table model's inverse applied to the target
 predicted ``h = τ + τ_F`` ahead (:mod:`rtdst.realtime.inverse`)::
 
-    c_{k+1} = Q[ d̂ ](t_{k+1} + h) / A,      d̂(t) = ü_g1(t) + ü_c1(t) + κ φ̈_c1(t)
+    c_{k+1} = Q[ d̂ ](t_{k+1} + h) / A,      d̂(t) = ü_g1(t) + ü_c1(t) + K[φ̈_c1](t)
 
 The prediction guesses nothing that is known: the record ahead ``ü_g1``, ``g`` is read from
 the excitation, and the soil's response is advanced over the horizon by the loop's own soil
-state-space model from its current state (exact FOH steps on a scratch copy); only the
+state-space model from its current state (exact FOH steps on a scratch copy), and the
+rocking equivalence ``K`` (design §2.7) by its filter from the loop's state; only the
 buildings' part of the soil input (base shears and moments, small beside the record's load)
 is extrapolated, by a least-squares polynomial through its recent history. The target so
 predicted is also one step ahead of the loop's ``desired`` (formed from the soil's output at
@@ -50,11 +51,12 @@ from rtdst.realtime.compensation.disturbance import (
 )
 from rtdst.realtime.compensation.polynomial import extrapolate_eval, polynomial_fit_matrix
 from rtdst.realtime.inverse import InverseFilter, filter_step
+from rtdst.realtime.rocking import rocking_step
 
 # parameter slots
-(_DT, _HORIZON, _KAPPA, _PLAT, _KGRP, _NPL, _ADAPT, _GMIN, _GMAX, _GRATE, _OBS,
- _TAUF) = range(12)
-_NPAR = 12
+(_DT, _HORIZON, _PLAT, _KGRP, _NPL, _ADAPT, _GMIN, _GMAX, _GRATE, _OBS,
+ _TAUF) = range(11)
+_NPAR = 11
 # diag slots: horizon (s, recorded as the delay estimate), gain, the inverse's last input
 _D_DELAY, _D_GAIN, _D_INPUT = 0, 1, 2
 
@@ -73,9 +75,8 @@ def make_model_kernel(soil_step):
     def model_kernel(k, desired, achieved, sent, arrays):
         (diag, par, ug, g, soil_arrays, state, u_now, lag, scratch, ua, ub, y, fit, hist,
          iphi, ig0, ig1, ic, idv, ist, gphi, gg0, gg1, gc, gdv, gst, est_par, est_state, cbuf,
-         abuf, obs, ost) = arrays
+         abuf, obs, ost, cmd, rsos, rstate, rscratch) = arrays
         dt = par[_DT]
-        kappa = par[_KAPPA]
         p = int(par[_PLAT])
         kgrp = int(par[_KGRP])
         npl = int(par[_NPL])
@@ -106,7 +107,10 @@ def make_model_kernel(soil_step):
             scratch[i] = state[i]
         for j in range(n_in):
             ua[j] = u_now[j]
-        before = ug[k, p] + lag[p, 0] + kappa * lag[p, 1]
+        for i in range(rstate.shape[0]):
+            rscratch[i, 0] = rstate[i, 0]
+            rscratch[i, 1] = rstate[i, 1]
+        before = ug[k, p] + lag[p, 0] + cmd[3]
         value = before
         for s in range(1, steps + 1):
             kk = min(k + s, last)
@@ -118,7 +122,8 @@ def make_model_kernel(soil_step):
             for j in range(n_in):
                 ua[j] = ub[j]
             before = value
-            value = ug[kk, p] + y[2 * npl + 2 * p] + kappa * y[2 * npl + 2 * p + 1]
+            value = ug[kk, p] + y[2 * npl + 2 * p] + rocking_step(rsos, rscratch,
+                                                                   y[2 * npl + 2 * p + 1])
         predicted = before + (ahead - (steps - 1)) * (value - before)
         # the gain corrects the command of an inverse that leaves the high-pass alone: the
         # full inverse boosts the lowest frequencies, and a varying gain on them would drift
@@ -203,8 +208,8 @@ class ModelCompensator(Compensator):
         soil, live, exc = context.soil, context.live, context.excitation
         kgrp = exc.soil.shape[1]
         par = np.zeros(_NPAR)
-        par[[_DT, _HORIZON, _KAPPA, _PLAT, _KGRP, _NPL]] = (
-            dt, horizon, context.kappa, context.platform, kgrp, live["lag"].shape[0])
+        par[[_DT, _HORIZON, _PLAT, _KGRP, _NPL]] = (
+            dt, horizon, context.platform, kgrp, live["lag"].shape[0])
         par[_ADAPT] = float(context.settings.adaptive_delay)
         par[[_GMIN, _GMAX]] = s.gain_limits
         par[_GRATE] = min(1.0, dt / s.gain_time)
@@ -235,7 +240,8 @@ class ModelCompensator(Compensator):
                        np.zeros((soil.n_in - kgrp, n_hist)), q.phi, q.g0, q.g1, q.c,
                        q.d, q.new_state(), plain.phi, plain.g0, plain.g1, plain.c, plain.d,
                        plain.new_state(), est.par, est.state, est.cbuf, est.abuf, obs,
-                       plain.new_state())
+                       plain.new_state(), live["cmd"], context.rocking.sos,
+                       live["rock_state"], context.rocking.new_state())
         self.kernel = make_model_kernel(soil.kernels.step)
 
 
