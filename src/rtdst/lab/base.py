@@ -304,7 +304,8 @@ class Lab(ABC):
     @property
     def applies_rocking(self) -> bool:
         """Whether the lab applies the platform rocking itself (an emulation can; a real,
-        horizontal-only table cannot, and the loop then uses the κ equivalence, design §2.7)."""
+        horizontal-only table cannot, and the loop then uses a rocking equivalence, design
+        §2.7)."""
         return False
 
     def set_rocking(self, acceleration: float) -> None:

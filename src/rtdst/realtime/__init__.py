@@ -20,11 +20,11 @@ Assembling the partitioned loop (paper §3.4 steps 1–4, design §2.5) from the
 
     def step(k):                                        # run_realtime(step, n, rate, ramp=…)
         m = lab.measure(); validate_measurement(m, k)   # S1 at t_k (after command k)
-        a1 = m.floor_acceleration + (h − κ) φ̈_c          # rocking correction (design §2.7)
+        a1 = m.floor_acceleration + h φ̈_c − r            # rocking correction, r = K[φ̈_c] (§2.7)
         …S2 Newmark–Newton step with ü_g2(t_k) + B_2 q̈_D…
         u_now[:] = [g(t_k), Σm a1, Σm h a1, Σm a2, Σm h a2]   # R_jᵀ M_j a_j per platform
         ss.step(state, u_prev, u_now, y)                # y = [u_c, φ_c …, ü_c, φ̈_c …] at t_k
-        desired = ü_g1(t_{k+1}) + ü_c + κ φ̈_c           # table command, one-step lag (paper)
+        desired = ü_g1(t_{k+1}) + ü_c + r               # table command, one-step lag (paper)
         sent = ex(desired, est.delay)                   # delay compensation
         lab.command(k + 1, sent); est.update(sent, lab.measure().table_acceleration)
         u_prev[:] = u_now

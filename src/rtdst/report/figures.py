@@ -280,7 +280,7 @@ def plot_table_tracking(test: xr.Dataset, path: Path) -> Path:
 
 def plot_tracking(test: xr.Dataset, path: Path) -> Path:
     """Table tracking as the RTHS benchmark scores it (design §12.4): the target
-    ``ü_g1 + ü_c1 + κ φ̈_c1`` against the achieved acceleration, and the Fourier amplitude
+    ``ü_g1 + ü_c1 + K[φ̈_c1]`` against the achieved acceleration, and the Fourier amplitude
     of the target and of the tracking error."""
     from rtdst.results.criteria import table_target, tracking_criteria
 

@@ -265,9 +265,10 @@ def _criteria(content: ReportContent) -> str:
         return "<p>No case has a test.</p>\n"
     return (
         "<p>J1 delay (ms) of the achieved table acceleration behind the target "
-        "ü<sub>g1</sub> + ü<sub>c1</sub> + κ φ̈<sub>c1</sub>, J2 NRMS and J3 peak tracking "
-        "error (%); J4–J6 NRMS and J7–J9 peak errors (%) of the physical building's top-floor "
-        "displacement, top-floor acceleration and ground-storey shear against the numerical "
+        "ü<sub>g1</sub> + ü<sub>c1</sub> + K[φ̈<sub>c1</sub>] (K the rocking equivalence), "
+        "J2 NRMS and J3 peak tracking error (%) of the measured table acceleration; J4–J6 "
+        "NRMS and J7–J9 peak errors (%) of the physical building's top-floor displacement, "
+        "top-floor acceleration and ground-storey shear against the numerical "
         "simulation (peak error = 100 max|y − y<sub>ref</sub>| / max|y<sub>ref</sub>|). A "
         "test that stopped early is compared over the span it covers, marked partial.</p>\n"
         + _table(["case", "building", *[f"J{i}" for i in range(1, 10)], "compared span"],

@@ -14,7 +14,7 @@ Where the lab knows the truth (a virtual lab records ``table_achieved_true``),
 (design §12.7). It is not one of the benchmark's criteria.
 
 J1–J3 are taken on the table: its measured acceleration against the *target* — the motion
-the numerical substructures ask for at the same instant, ``ü_g1 + ü_c1 + κ φ̈_c1`` at ``t_k``
+the numerical substructures ask for at the same instant, ``ü_g1 + ü_c1 + K[φ̈_c1]`` at ``t_k``
 (not the loop's one-step-late ``table_desired``). J4–J9 score the structure against the
 reference (monolithic numerical) solution, on the physical building's three responses of the
 paper (top-floor displacement, top-floor absolute acceleration, ground-storey shear)::
@@ -82,7 +82,7 @@ def tracking_criteria(desired: np.ndarray, achieved: np.ndarray, dt: float,
 
 def table_target(test: xr.Dataset) -> np.ndarray:
     """What the numerical substructures ask the table to do at each step,
-    ``ü_g1 + ü_c1 + κ φ̈_c1`` at ``t_k`` (from the test's own records)."""
+    ``ü_g1 + ü_c1 + K[φ̈_c1]`` at ``t_k`` (from the test's own records)."""
     if "table_target" in test:
         return np.asarray(test["table_target"].values, dtype=float)
     raise ValueError("criteria: the test file has no table_target (written by rtdst test)")
