@@ -57,9 +57,11 @@ def main() -> None:
             server.kill()
     local = run_test(model, realtime=False)
 
+    # every history both record (only the in-process lab knows the table's true acceleration)
     worst = max(float(np.max(np.abs(networked[k].values - local[k].values)))
                 for k in local.data_vars
-                if local[k].dtype.kind == "f" and local[k].size and not k.startswith("step_"))
+                if local[k].dtype.kind == "f" and local[k].size and not k.startswith("step_")
+                and k in networked.data_vars)
     link = json.loads(networked.attrs["timing"])["link"]
     rt = link["round_trip_us"]
     print(f"{networked.sizes['time']} steps over {link['transport']}: round trip median "

@@ -118,6 +118,9 @@ def realtime(folder, slow):
 def _compare(a, b, tol: float) -> None:
     names = [k for k in a.data_vars if a[k].dtype.kind == "f" and not k.startswith("step_")]
     assert len(names) > 20
+    # only the in-process emulation knows the table's true acceleration (design §12.7)
+    assert set(names) - set(b.data_vars) <= {"table_achieved_true"}
+    names = [k for k in names if k in b.data_vars]
     for k in names:
         np.testing.assert_allclose(b[k].values, a[k].values, rtol=0, atol=tol, err_msg=k)
 
