@@ -18,6 +18,8 @@ import pytest
 from scipy import signal
 
 from rtdst.config import Building, paper_config, with_overrides
+from rtdst.lab.factory import specimen_for
+from rtdst.lab.virtual import VirtualLab
 from rtdst.realtime.rocking import RockingEquivalence, modal_heights, modal_transfer
 from rtdst.results import compare
 from rtdst.substructures.building import build_building
@@ -132,15 +134,13 @@ def test_damping_floor_raises_the_poles_damping_and_keeps_the_static_gain():
         RockingEquivalence.design(s1, "tilt", DT)
 
 
-PERFECT = {"test.virtual_lab.delay": 0.0, "test.virtual_lab.servo": False,
-           "test.virtual_lab.band": [], "test.virtual_lab.csi": False,
-           "test.virtual_lab.noise_rms": 0.0, "test.virtual_lab.lsb": 0.0,
-           "test.compensation.adaptive_delay": False,
-           "test.compensation.model.disturbance_ratio": 0.0,
-           "test.table_model.delay": 0.0, "test.table_model.gain": 1.0,
-           "test.table_model.poles": [], "test.table_model.zeros": [],
-           "test.table_model.highpass": [], "ground_motion.record": "artificial",
-           "ground_motion.duration": 12.0}
+#: the model method on a zero-delay table model: nothing to compensate on an ideal table
+ZERO_DELAY = {"ground_motion.record": "artificial", "ground_motion.duration": 12.0,
+              "test.table_model.poles": [], "test.table_model.zeros": [],
+              "test.table_model.highpass": [], "test.table_model.delay": 0.0,
+              "test.table_model.gain": 1.0,
+              "test.compensation.adaptive_delay": False,
+              "test.compensation.model.disturbance_ratio": 0.0}
 
 
 def test_the_loop_with_a_perfect_table():
@@ -149,7 +149,7 @@ def test_the_loop_with_a_perfect_table():
     with the exact modal equivalence (measured 1.49 / 0.15 %); the recorded target and the
     loop's one-step-late command hold the same ``K[φ̈]``; the readings are corrected by
     ``h φ̈ − K[φ̈]`` of the step before."""
-    base = with_overrides(paper_config(), PERFECT)
+    base = with_overrides(paper_config(), ZERO_DELAY)
     model = build(base)
     exc = excitation_for(model)
     sim = simulate(model, exc)
@@ -157,7 +157,8 @@ def test_the_loop_with_a_perfect_table():
     for name in ("base_shear", "modal"):
         cfg = with_overrides(base, {"test.rocking_equivalence": name,
                                     "test.rocking_damping_floor": 0.0})
-        ts = run_test(build(cfg), exc)
+        lab = VirtualLab.ideal(specimen_for(cfg, model.building("S1")))  # the table translates
+        ts = run_test(build(cfg), exc, lab=lab)
         errors[name] = compare(ts, sim)["S1"]["top_acceleration"]["nrms_pct"]
     assert errors["base_shear"] > 1.0
     assert errors["modal"] < 0.3
