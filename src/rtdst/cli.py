@@ -401,6 +401,8 @@ def _criteria_line(crit: dict[str, Any]) -> str:
         return f"criteria: {crit['error']}"
     parts = [f"J1 {crit['J1']:.2f} ms"] + [f"J{i} {crit[f'J{i}']:.2f} %" for i in range(2, 10)
                                           if f"J{i}" in crit]
+    if "J2_achieved" in crit:  # a virtual lab's true table acceleration (design §12.7)
+        parts.append(f"J2_achieved {crit['J2_achieved']:.2f} % (true table)")
     span = f" over {crit['span_s']:.2f} s" + (" (PARTIAL: the test stopped early)"
                                               if crit["partial"] else "")
     return "RTHS benchmark criteria: " + ", ".join(parts) + span
