@@ -11,7 +11,10 @@ engineers, so figures are only comparable with that baseline):
 
 1. **floor**: a bare Python ping-pong over loopback (plain ``socket`` + ``struct``, both
    processes, the SimApp message sizes: three 2 KiB messages out, one back, at 1024 Hz) —
-   what any Python client/server pair costs on this machine.
+   what any Python client/server pair costs on this machine — and the same in C
+   (``floor_pingpong.c``, compiled with the system's ``cc``; skipped with a note if there is
+   none), receivers blocking in ``recv`` and, the best case, both sides spinning: what the
+   machine itself allows any program.
 2. **round trip** at 1024 Hz (``rtdst lab ping``: commit + trial + getDaq, reply) over TCP
    and UDP against ``rtdst lab serve --lab virtual`` (real time, controller 2048 Hz) in
    another process: median, p99, p99.9, max, late replies. Goal p99.9 ≤ 200 µs (TCP),
@@ -34,6 +37,7 @@ import argparse
 import json
 import os
 import select
+import shutil
 import socket
 import struct
 import subprocess
@@ -205,6 +209,41 @@ def child_floor(transport: str, seconds: float, sched: str) -> dict[str, object]
     rtt = floor_client(udp, port, int(seconds * RATE))
     os.waitpid(pid, 0)
     return {"round_trip_us": stats(rtt), "count": int(rtt.size), "scheduling": granted}
+
+
+def build_c_floor() -> Path | None:
+    """``floor_pingpong.c`` compiled into a temporary folder, or None without a compiler."""
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        return None
+    exe = Path(tempfile.mkdtemp(prefix="rtdst-floor-")) / "floor_pingpong"
+    subprocess.run([cc, "-O2", "-o", str(exe), str(Path(__file__).with_name(
+        "floor_pingpong.c"))], check=True)
+    return exe
+
+
+def child_c_floor(transport: str, seconds: float, sched: str, mode: str,
+                  exe: str) -> dict[str, object]:
+    """The C floor: server and client processes, each claimed as ``sched`` says."""
+    granted: dict[str, str] = {}
+    server = subprocess.Popen([exe, "server", transport, mode], stdout=subprocess.PIPE,
+                              text=True, preexec_fn=lambda: claim("server", sched))
+    try:
+        port = server.stdout.readline().strip()
+        granted["server"] = claim("server", sched, server.pid)
+        out = Path(tempfile.mkdtemp(prefix="rtdst-floor-")) / "rtt.f64"
+        count = int(seconds * RATE)
+        subprocess.run([exe, "client", transport, mode, port, str(count), str(out)],
+                       check=True, timeout=seconds + 60,
+                       preexec_fn=lambda: claim("client", sched))
+        rtt = np.fromfile(out, dtype=np.float64)
+    finally:  # the server leaves when the client does; it is killed if it has not
+        try:
+            server.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            server.kill()
+    return {"round_trip_us": stats(rtt), "count": int(rtt.size), "scheduling": granted,
+            "wait": mode}
 
 
 # ------------------------------------------------------------------ 2./3. rtdst
@@ -382,6 +421,8 @@ def main() -> None:
         work = Path(tempfile.mkdtemp(prefix="rtdst-bench-net-"))
         if args.child == "floor":
             out = child_floor(a[0], float(a[1]), a[2])
+        elif args.child == "c-floor":
+            out = child_c_floor(a[0], float(a[1]), a[2], a[3], a[4])
         elif args.child == "ping":
             out = child_ping(a[0], float(a[1]), a[2], work)
         else:
@@ -398,6 +439,9 @@ def main() -> None:
         "goal_p999_us": {"tcp": 200.0, "udp": 150.0}, "runs": []}
     runs: list[dict] = report["runs"]
     scheds = args.sched.split(",")
+    c_floor = None if args.no_floor else build_c_floor()
+    if not args.no_floor and c_floor is None:
+        report["c_floor"] = "not measured: no C compiler (cc) on this machine"
     for rnd in range(args.rounds):
         for sched in scheds:
             if not args.no_floor:
@@ -407,6 +451,15 @@ def main() -> None:
                     runs.append({"kind": "floor", "code": "bare socket + struct",
                                  "transport": transport, "sched": sched, "round": rnd, **r})
                     print(line(f"[{rnd}] floor {transport} {sched}", r), flush=True)
+                    for mode in ("block", "spin") if c_floor else ():
+                        r = run_child("c-floor", sched, [transport, str(args.seconds), sched,
+                                                         mode, str(c_floor)], None,
+                                      args.seconds)
+                        runs.append({"kind": f"c-floor-{mode}", "code": "bare C",
+                                     "transport": transport, "sched": sched, "round": rnd,
+                                     **r})
+                        print(line(f"[{rnd}] C floor ({mode}) {transport} {sched}", r),
+                              flush=True)
             if args.no_ping:
                 continue
             for transport in ("tcp", "udp"):
