@@ -451,7 +451,10 @@ def main() -> None:
                     runs.append({"kind": "floor", "code": "bare socket + struct",
                                  "transport": transport, "sched": sched, "round": rnd, **r})
                     print(line(f"[{rnd}] floor {transport} {sched}", r), flush=True)
-                    for mode in ("block", "spin") if c_floor else ():
+                    # two spinning FIFO processes on one CPU: the higher starves the other
+                    modes = ("block",) if "shared" in sched and "fifo" in sched else (
+                        "block", "spin")
+                    for mode in modes if c_floor else ():
                         r = run_child("c-floor", sched, [transport, str(args.seconds), sched,
                                                          mode, str(c_floor)], None,
                                       args.seconds)
