@@ -7,6 +7,7 @@ radius of the linearised loop.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -28,9 +29,11 @@ from rtdst.realtime.partitioned import LoopUnstable, PartitionedTest, spectral_r
 from rtdst.results import compare, open_result, save
 from rtdst.workflow import build, excitation_for, run_test, simulate
 
-# the paper's reduction, under which the couplings' figures were measured (design §13.4)
+# the paper's reduction; the checks that hold with the platform criterion too run both
+# (design §13.4 says which do not, and by how much)
 SMALL = {"soil.dimension": 2, "soil.element_size": 2.0, "ground_motion.duration": 8.0,
          "reduction.criterion": "participation"}
+CRITERIA = ["participation", "platform"]
 
 
 pytestmark = pytest.mark.usefixtures("private_cache")
@@ -44,13 +47,16 @@ def _case(**overrides):
 
 
 @pytest.mark.parametrize("pga", [0.07, 0.3])
-@pytest.mark.parametrize("coupling", ["paper", "stabilised"])
-def test_ideal_lab_reproduces_the_monolithic_simulation(pga: float, coupling: str):
+@pytest.mark.parametrize(("coupling", "criterion"), [
+    ("paper", "participation"), ("stabilised", "participation"), ("stabilised", "platform")])
+def test_ideal_lab_reproduces_the_monolithic_simulation(pga: float, coupling: str,
+                                                        criterion: str):
     """No delay, no dynamics, no noise, exact rocking: S1's three peaks within 1 % of the
     monolithic solution, elastic (0.07 g) and yielding (0.3 g: S1's ground storey passes
-    F_y = 35.9 kN). The remaining difference is the one-step lag of the exchange."""
+    F_y = 35.9 kN). The remaining difference is the one-step lag of the exchange (with the
+    platform criterion the paper coupling's S2 top acceleration is −1.03 %, design §13.4)."""
     model, exc, sim = _case(**{"ground_motion.pga_g": pga, "test.lab": "ideal",
-                               "test.coupling": coupling})
+                               "test.coupling": coupling, "reduction.criterion": criterion})
     ts = run_test(model, exc)
     assert ts.attrs["stopped_because"] == "completed"
     result = compare(ts, sim)
@@ -61,30 +67,35 @@ def test_ideal_lab_reproduces_the_monolithic_simulation(pga: float, coupling: st
     if pga == 0.3:
         assert np.abs(sim["S1_shear"].values[:, 0]).max() > 35.9e3
     if coupling == "stabilised":
-        # the numerical S2 is solved with the soil (no lag): only S1's exchange lags
-        # (measured 0.002 % on the peaks, 0.005 % NRMS; 0.4 % with the paper's lag)
+        # the numerical S2 and S1's model are solved with the soil: only what S1 does beyond
+        # its model lags (measured ≤ 0.003 % on the peaks, ≤ 0.016 % NRMS, both criteria;
+        # 0.4 % with the paper's lag)
         for metrics in result["S2"].values():
             assert abs(metrics["error_pct"]) < 0.05 and metrics["nrms_pct"] < 0.1, metrics
 
 
-def _heavy_stiff_buildings():
+def _heavy_stiff_buildings(criterion: str = "participation"):
     """Buildings 20× heavier and 1e8× stiffer (T1 ≈ 0.16 ms: rigid at the loop rate) — the
     explicit added mass of the paper coupling then grows one step to the next by
     λ_max(Σ BᵀMB) ≈ 0.40… plus the soil's own feedback: measured radius 1.0033 (paper),
-    0.9994 (stabilised). With rigid buildings the paper coupling's radius tends to
-    λ_max(Σ BᵀMB) itself (checked here: 3.7 at 200× mass)."""
+    0.9994 (stabilised); with the platform criterion 4.13 and 0.9994 (1.0020 while the
+    stabilised coupling's model of S1 was rigid, design §13.4). With rigid buildings the
+    paper coupling's radius tends to λ_max(Σ BᵀMB) itself (checked here: 3.7 at 200×
+    mass)."""
     heavy = [1700.0 * 20] * 3 + [1540.0 * 20]
     stiff = [k * 1e8 for k in (3.87e6, 4.86e6, 4.86e6, 4.86e6)]
     return with_overrides(paper_config(), {
-        **SMALL, "buildings[0].floor_masses": heavy, "buildings[1].floor_masses": heavy,
+        **SMALL, "reduction.criterion": criterion,
+        "buildings[0].floor_masses": heavy, "buildings[1].floor_masses": heavy,
         "buildings[0].storey_stiffness": stiff, "buildings[1].storey_stiffness": stiff,
         "buildings[0].fixed_base_period": None, "ground_motion.duration": 2.0,
         "buildings[0].yield_force": [1e15] * 4, "buildings[1].yield_force": [1e15] * 4,
         "test.lab": "ideal"})
 
 
-def test_paper_coupling_is_refused_where_unstable_and_stabilised_runs():
-    model = build(_heavy_stiff_buildings())
+@pytest.mark.parametrize("criterion", CRITERIA)
+def test_paper_coupling_is_refused_where_unstable_and_stabilised_runs(criterion: str):
+    model = build(_heavy_stiff_buildings(criterion))
     rho_paper = spectral_radius(model, "paper", model.dt, "S1", exact_rocking=True)
     rho_stab = spectral_radius(model, "stabilised", model.dt, "S1", exact_rocking=True)
     assert rho_paper > 1.0
@@ -101,16 +112,32 @@ def test_paper_coupling_is_refused_where_unstable_and_stabilised_runs():
     assert np.all(np.isfinite(ts["S1_displacement"].values))
 
 
-def test_stabilised_stays_stable_with_heavy_flexible_buildings():
+@pytest.mark.parametrize("criterion", CRITERIA)
+def test_stabilised_stays_stable_with_heavy_flexible_buildings(criterion: str):
     """1000× the paper's floor masses at the same storey stiffness: the flexible buildings
     filter the exchange; both couplings stay at ρ < 1 (measured 0.99999; the stabilised
-    scheme lagging its numerical building too measured 1.011)."""
+    scheme lagging its numerical building too measured 1.011, and with the platform
+    criterion a rigid model of S1 in place of the flexible one 1.022, design §13.4)."""
     heavy = [1700.0 * 1000] * 3 + [1540.0 * 1000]
     model = build(with_overrides(paper_config(), {
-        **SMALL, "buildings[0].floor_masses": heavy, "buildings[1].floor_masses": heavy,
-        "buildings[0].fixed_base_period": None}))
+        **SMALL, "reduction.criterion": criterion, "buildings[0].floor_masses": heavy,
+        "buildings[1].floor_masses": heavy, "buildings[0].fixed_base_period": None}))
     for coupling in ("paper", "stabilised"):
         assert spectral_radius(model, coupling, model.dt, "S1", exact_rocking=True) < 1.0
+
+
+@pytest.mark.parametrize("criterion", CRITERIA)
+def test_stabilised_is_stable_with_a_specimen_unlike_its_model(criterion: str):
+    """The stabilised coupling lags only what the specimen does beyond its model: with the
+    specimen's stiffness 20 % off the model's either way, or every storey at its yielded
+    tangent α K1 (α = 0.01), the paper system's loop stays stable (measured 0.99971, the
+    soil's own least-damped mode, in every case)."""
+    model = build(with_overrides(paper_config(), {**SMALL, "reduction.criterion": criterion}))
+    s1 = model.building("S1")
+    for scale in (0.8, 1.25, 0.01):
+        specimen = dataclasses.replace(s1, stiffness_matrix=scale * s1.stiffness_matrix)
+        assert spectral_radius(model, "stabilised", model.dt, "S1",
+                               specimen=specimen) < 1.0, scale
 
 
 def test_paper_system_loop_is_stable_with_both_couplings():

@@ -7,7 +7,7 @@ import pytest
 from numba import njit
 from scipy import signal
 
-from rtdst.realtime.soil_step import SoilStateSpace
+from rtdst.realtime.soil_step import AttachedBuilding, SoilStateSpace
 from rtdst.solvers.discrete import discretize
 
 DT = 1.0 / 1024.0
@@ -225,11 +225,41 @@ def test_for_branch_layout() -> None:
     np.testing.assert_allclose(y[:, :2], np.tile(soil.readout["P1"] @ q_static, (500, 1)),
                                rtol=1e-9)
     assert np.abs(y[:, 4:]).max() < 1e-9 * np.abs(y[:, :2]).max() * soil.stiffness.max()
-    # stabilised coupling: added mass enters M
-    added = 0.1 * np.eye(6)
-    ss2 = SoilStateSpace.for_branch(soil, ["P1"], DT, added_mass=added)
-    np.testing.assert_allclose(ss2.A[6:, :6], -np.linalg.solve(np.eye(6) + added,
-                                                               soil.stiffness))
+
+
+def _attached(soil: _Soil, stiffness: float) -> AttachedBuilding:
+    """A 3-storey shear building on P1 (masses 0.2, 0.2, 0.1 of the soil's unit modal
+    masses, floors at 3, 6, 9 m), its storeys ``stiffness`` each, 2 % stiffness damping."""
+    masses = np.array([0.2, 0.2, 0.1])
+    k = stiffness * np.array([[2.0, -1.0, 0.0], [-1.0, 2.0, -1.0], [0.0, -1.0, 1.0]])
+    rigid = np.column_stack([np.ones(3), [3.0, 6.0, 9.0]])
+    return AttachedBuilding("P1", rigid @ soil.readout["P1"], masses, 1e-4 * k, k)
+
+
+def test_an_attached_rigid_building_is_its_added_mass() -> None:
+    """The stabilised coupling's model of the physical building solved with the soil
+    (design §2.4–2.5): its record enters after the load groups, and a building far stiffer
+    than the soil moves with its platform, so the soil responds as with the rigid-body added
+    mass ``Bᵀ M B`` on its left-hand side and the load ``−Bᵀ M 1 ü_g`` (the former form;
+    its FOH discretisation error at 1e9× the soil's stiffness is ~1e-5)."""
+    soil = _Soil(6)
+    building = _attached(soil, 1e9 * soil.stiffness.max())
+    ss = SoilStateSpace.for_branch(soil, ["P1"], DT, building=building)
+    assert ss.input_names == ["g0", "g1", "ug[P1]", "V[P1]", "Mot[P1]"]
+    assert ss.m == 6 + 3
+    bj, mj = building.coupling, np.diag(building.masses)
+    load = np.hstack([soil.load, bj.T @ building.masses[:, None]])
+    rigid = SoilStateSpace(soil.stiffness, soil.damping,
+                           np.hstack([-load, -soil.readout["P1"].T]), DT,
+                           M_star=soil.mass + bj.T @ mj @ bj, out_pos=soil.readout["P1"],
+                           out_acc=soil.readout["P1"])
+    u = _inputs(2000, 5)
+    y, y_ref = ss.simulate(u), rigid.simulate(u)
+    assert np.abs(y - y_ref).max() < 1e-4 * np.abs(y_ref).max(axis=0).min()
+    # a flexible one does not: its storeys isolate the soil from part of its mass
+    flexible = SoilStateSpace.for_branch(soil, ["P1"], DT,
+                                         building=_attached(soil, soil.stiffness.max()))
+    assert np.abs(flexible.simulate(u) - y_ref).max() > 0.01 * np.abs(y_ref).max()
 
 
 def _nrt_stats():

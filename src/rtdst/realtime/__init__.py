@@ -11,8 +11,7 @@ and of :mod:`rtdst.lab`, so that nothing is compiled once the clock runs.
 
 Assembling the partitioned loop (paper §3.4 steps 1–4, design §2.5) from these blocks::
 
-    ss = SoilStateSpace.for_branch(model.soil, platforms, dt,            # Eq. 8
-                                   added_mass=Σ B_jᵀ M_j B_j if stabilised else None)
+    ss = SoilStateSpace.for_branch(model.soil, platforms, dt)            # Eq. 8
     lab.open(LabSetup(dt, n_floors, n_steps, TableLimits(...)))
     ex, est = PolynomialExtrapolator(3, dt), AdaptiveDelayEstimator(dt, initial_delay=…)
     state, y = ss.new_state(), np.zeros(ss.n_out)       # u_prev, u_now: (n_in,) arrays
@@ -31,6 +30,9 @@ Assembling the partitioned loop (paper §3.4 steps 1–4, design §2.5) from the
 
 For a lag-free (implicit) soil update, ``ss.propagate`` runs before the measurement arrives
 and ``ss.complete`` after it: ``y_{k+1} = y_pre + E u_{k+1}`` is affine in the new input.
+The ``stabilised`` coupling (:mod:`~rtdst.realtime.partitioned`) also solves a linear model of
+S1 with the soil (``for_branch(…, building=AttachedBuilding(…))``) and feeds only the
+measured accelerations less that model's under the commanded base.
 The spectral radius of the coupled step needs the soil's discrete matrices:
 ``ss.discrete_matrices() → (Φ, Γ0, Γ1, C, D)``. Every kernel can also be called from an
 ``@njit`` loop (``ss.kernels.step(*ss.arrays, …)``, ``virtual_lab_step(*lab.kernel_args, a)``,

@@ -15,13 +15,15 @@ Couplings (design §2.5):
 - ``paper`` — Eq. 8 as written: the soil (``M* = I``) is loaded by the buildings' *absolute*
   accelerations, whose rigid-body part ``B_j q̈_D`` is one step old: an explicit added mass,
   stable only while ``Σ B_jᵀ M_j B_j`` is small against the soil's modal mass;
-- ``stabilised`` — nothing numerical is lagged: the physical building's known rigid-body
-  added mass moves to the soil's left-hand side (``M = I + B_Pᵀ M_P B_P``) and only its
-  measured deformational part ``M_P (ü_g + q̈_P)`` — the measured acceleration less the
-  rigid-body motion that was commanded — enters the load, while the numerical buildings are
-  solved *with* the soil in one Newton iteration on ``[q_j, ü_c, φ̈_c]`` (the soil's FOH
-  output is affine in the step's input, ``y_k = y_pre + E u_k``), as in the monolithic
-  scheme.
+- ``stabilised`` — nothing known is lagged: a linear model of the physical building (its
+  configured masses, damping and initial stiffness) is solved *with* the soil, as in the
+  monolithic equations (its storeys join the soil's state, :class:`AttachedBuilding`), and
+  only what the specimen does beyond that model enters the load one step late — the
+  measured absolute accelerations less the model's own under the base motion that was
+  commanded (:class:`PhysicalModel`, the same Newmark step as the specimen's). The numerical
+  buildings are solved with the soil in one Newton iteration on ``[q_j, ü_c, φ̈_c]`` (the
+  soil's FOH output is affine in the step's input, ``y_k = y_pre + E u_k``). In the rigid
+  limit the model is the rigid-body added mass ``B_Pᵀ M_P B_P`` on the soil's left-hand side.
 
 :func:`spectral_radius` gives the radius of the linearised coupled step (elastic buildings,
 ideal lab) for either coupling; :class:`PartitionedTest` refuses a loop whose radius exceeds
@@ -32,7 +34,7 @@ specialised at build time on the soil's step kernel, over arrays allocated once.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal, NamedTuple
 
 import numpy as np
@@ -47,7 +49,7 @@ from rtdst.lab.stopping import LabStop
 from rtdst.motion import Excitation
 from rtdst.realtime.compensation import Compensator, CompensatorContext, build_compensator
 from rtdst.realtime.executive import prefaulted
-from rtdst.realtime.soil_step import SoilStateSpace
+from rtdst.realtime.soil_step import AttachedBuilding, SoilStateSpace
 from rtdst.solvers import newmark
 from rtdst.solvers.bundles import building_state, pack_buildings
 from rtdst.solvers.kernels import (
@@ -75,35 +77,44 @@ class LoopUnstable(RuntimeError):
     """The coupled step's spectral radius exceeds one (design §2.5)."""
 
 
-def added_mass(model: SystemModel, names: list[str] | None = None) -> np.ndarray:
-    """``Σ B_jᵀ M_j B_j`` — the rigid-body added mass of the buildings (all, or ``names``)
-    on the soil (design §2.4)."""
-    ns = model.soil.size
-    out = np.zeros((ns, ns))
-    for b in model.buildings:
-        if names is not None and b.name not in names:
-            continue
-        bj = model.coupling[b.name]
-        out += bj.T @ (b.masses[:, None] * bj)
-    return out
+def nominal_model(model: SystemModel, physical: str) -> AttachedBuilding:
+    """The physical building as configured, linear (initial stiffness): the model the
+    ``stabilised`` coupling solves with the soil (design §2.5)."""
+    b = model.building(physical)
+    return AttachedBuilding(b.platform, model.coupling[b.name], b.masses, b.damping_matrix,
+                            b.stiffness_matrix)
 
 
 def soil_state_space(model: SystemModel, coupling: Coupling, dt: float,
                      physical: str) -> SoilStateSpace:
-    """Eq. 8 as an exact FOH state-space model; ``stabilised`` adds the physical building's
-    ``B_Pᵀ M_P B_P`` to ``M*`` (the numerical buildings are then solved with the soil)."""
-    extra = added_mass(model, [physical]) if coupling == "stabilised" else None
-    return SoilStateSpace.for_branch(model.soil, model.platform_names, dt, added_mass=extra)
+    """Eq. 8 as an exact FOH state-space model; ``stabilised`` solves the physical
+    building's linear model with the soil (inputs: the load groups, its record, then ``V,
+    Mot`` per platform; the numerical buildings are solved with the soil in the loop)."""
+    attached = nominal_model(model, physical) if coupling == "stabilised" else None
+    return SoilStateSpace.for_branch(model.soil, model.platform_names, dt, building=attached)
+
+
+def soil_loads(model: SystemModel, excitation: Excitation, coupling: Coupling,
+               physical: str) -> np.ndarray:
+    """The soil model's load-group inputs per step: the soil's groups, and for
+    ``stabilised`` the physical building's record after them (:func:`soil_state_space`)."""
+    if coupling != "stabilised":
+        return np.ascontiguousarray(excitation.soil)
+    p = model.platform_names.index(model.building(physical).platform)
+    return np.ascontiguousarray(np.column_stack([excitation.soil, excitation.platform[:, p]]))
 
 
 # --------------------------------------------------------------------------- stability
 def spectral_radius(model: SystemModel, coupling: Coupling, dt: float,
-                    physical: str | None = None, exact_rocking: bool = False) -> float:
+                    physical: str | None = None, exact_rocking: bool = False,
+                    specimen: ShearBuilding | None = None) -> float:
     """Spectral radius of the linearised partitioned step (elastic buildings, ideal lab).
 
-    The loop state ``[x_soil, u_{k−1}, (ü_c, φ̈_c)_{k−1}, (q, q̇, q̈)_j]`` maps linearly onto
-    itself over one step with no ground motion; its largest eigenvalue modulus decides
-    stability (> 1: the test diverges).
+    The loop state ``[x_soil, u_{k−1}, (ü_c, φ̈_c)_{k−1}, (q, q̇, q̈)_j, (q, q̇, q̈)_model]``
+    maps linearly onto itself over one step with no ground motion; its largest eigenvalue
+    modulus decides stability (> 1: the test diverges). ``specimen`` is the physical
+    building as it is (linear; default: as configured) where it differs from the model the
+    ``stabilised`` coupling solves with the soil (a mismatch, a yielded tangent).
     """
     ss = soil_state_space(model, coupling, dt, physical or "")
     phi, g0, g1, c_out, d_out = ss.discrete_matrices()
@@ -111,18 +122,27 @@ def spectral_radius(model: SystemModel, coupling: Coupling, dt: float,
     npl = len(model.platform_names)
     kgrp = n_in - 2 * npl
     coef = newmark.coefficients(dt)  # the loop's numerical buildings: average acceleration
-    maps = [newmark.linear_step_map(np.diag(b.masses), b.damping_matrix, b.stiffness_matrix,
-                                    coef)[:2] for b in model.buildings]
-    sizes = [ns2, n_in, 2 * npl] + [3 * b.n for b in model.buildings]
+
+    def step_map(b: ShearBuilding) -> tuple[np.ndarray, np.ndarray]:
+        return newmark.linear_step_map(np.diag(b.masses), b.damping_matrix,
+                                       b.stiffness_matrix, coef)[:2]
+
+    actual = [specimen if specimen is not None and b.name == physical else b
+              for b in model.buildings]
+    maps = [step_map(b) for b in actual]
+    implicit = coupling == "stabilised"
+    nominal = model.building(physical) if implicit and physical else None
+    nominal_map = step_map(nominal) if nominal is not None else None
+    sizes = [ns2, n_in, 2 * npl] + [3 * b.n for b in model.buildings] + (
+        [3 * nominal.n] if nominal is not None else [])
     offs = np.concatenate([[0], np.cumsum(sizes)])
     dim = int(offs[-1])
-    implicit = coupling == "stabilised"
 
     def buildings(s: np.ndarray, lag: np.ndarray, now: np.ndarray, out: np.ndarray
                   ) -> np.ndarray:
         """Building steps and the soil input; numerical ones see ``now`` if implicit."""
         u = np.zeros(n_in)
-        for j, (b, (a_map, e_map)) in enumerate(zip(model.buildings, maps, strict=True)):
+        for j, (b, (a_map, e_map)) in enumerate(zip(actual, maps, strict=True)):
             p = model.platform_names.index(b.platform)
             is_phys = b.name == physical
             seen = now if implicit and not is_phys else lag
@@ -134,10 +154,13 @@ def spectral_radius(model: SystemModel, coupling: Coupling, dt: float,
             z = a_map @ s[offs[3 + j]:offs[4 + j]] + e_map @ base
             out[offs[3 + j]:offs[4 + j]] = z
             acc = base + z[2 * b.n:]
-            if is_phys and not exact_rocking:
+            if implicit and is_phys:  # less the model's response to the same base
+                m_map, m_load = nominal_map
+                zm = m_map @ s[offs[-2]:offs[-1]] + m_load @ base
+                out[offs[-2]:offs[-1]] = zm
+                acc = acc - base - zm[2 * b.n:]
+            elif is_phys and not exact_rocking:
                 acc = acc + (b.heights - b.kappa) * seen[p, 1]
-            if implicit and is_phys:
-                acc = acc - rigid
             u[kgrp + 2 * p] += b.masses @ acc
             u[kgrp + 2 * p + 1] += (b.masses * b.heights) @ acc
         return u
@@ -185,6 +208,18 @@ class LoopLive(NamedTuple):
     zero_ug: np.ndarray
 
 
+class PhysicalModel(NamedTuple):
+    """The ``stabilised`` coupling's linear model of the physical building under the base
+    motion commanded to the specimen (design §2.5): one Newmark step ``z ← step z + load ·
+    base`` of ``z = [q, q̇, q̈]`` (:func:`rtdst.solvers.newmark.linear_step_map`, the
+    specimen's own integrator), and ``work`` scratch."""
+
+    step: np.ndarray
+    load: np.ndarray
+    z: np.ndarray
+    work: np.ndarray
+
+
 class CoupledScratch(NamedTuple):
     """The stabilised coupling's Newton on ``[q_j, ü_c, φ̈_c]``: the soil's output matrix
     ``e_out`` (``y = y_pre + E u``), the Jacobian, the right-hand side and the trial
@@ -197,8 +232,8 @@ class CoupledScratch(NamedTuple):
 
 
 #: the loop kernel's bundles, in the order of :class:`LoopFrame`'s fields
-LOOP_FIELDS = ("par", "coef", "ug", "g", "soil", "live", "phys_m", "phys_h", "b", "slin", "bstate",
-               "imp", "comp", "rec")
+LOOP_FIELDS = ("par", "coef", "ug", "g", "soil", "live", "phys_m", "phys_h", "spec", "b", "slin",
+               "bstate", "imp", "comp", "rec")
 
 
 @structref.register
@@ -209,11 +244,11 @@ class LoopFrameType(types.StructRef):
 class LoopFrame(structref.StructRefProxy):
     """Every argument of the loop kernel after ``(k, meas)`` in one object (fields
     :data:`LOOP_FIELDS`: parameters, Newmark coefficients, excitation, soil arrays,
-    :class:`LoopLive`, the physical building's masses and heights, the numerical buildings'
-    :class:`~rtdst.solvers.bundles.BuildingArrays`, linear Newton matrix and
-    :class:`~rtdst.solvers.bundles.BuildingState`, :class:`CoupledScratch`, the compensator's
-    arrays, the record). A call from Python unboxes this one reference instead of every
-    array of the bundles (design §10.7); the kernel reads the bundles as fields."""
+    :class:`LoopLive`, the physical building's masses, heights and :class:`PhysicalModel`,
+    the numerical buildings' :class:`~rtdst.solvers.bundles.BuildingArrays`, linear Newton
+    matrix and :class:`~rtdst.solvers.bundles.BuildingState`, :class:`CoupledScratch`, the
+    compensator's arrays, the record). A call from Python unboxes this one reference instead
+    of every array of the bundles (design §10.7); the kernel reads the bundles as fields."""
 
 
 structref.define_proxy(LoopFrame, LoopFrameType, list(LOOP_FIELDS))
@@ -348,14 +383,50 @@ def _implicit_buildings_and_soil(k, par, coef, ug, live, kgrp, b, st, imp):
 
 # --------------------------------------------------------------------------- the kernel
 @njit(cache=True, nogil=True, inline="always")
-def _physical_building(k, meas, par, g, live, phys_m, phys_h, row, col):
+def _model_response(k, par, ug, lag, phys_h, spec):
+    """The physical building's model one step on the base motion commanded to the specimen,
+    ``ü_g + ü_c + κ φ̈_c`` (``h φ̈_c`` where the lab applies the rocking), from the
+    platform's accelerations of step ``k−1``; ``spec.work[:n]`` ← its absolute floor
+    accelerations. At ``k = 0`` it starts at rest (``q̈ = −base``)."""
+    step, load, z, work = spec.step, spec.load, spec.z, spec.work
+    n = phys_h.size
+    pp = int(par[_PHYS])
+    for i in range(n):
+        arm = phys_h[i] if par[_EXACT] != 0.0 else par[_KAPPA]
+        work[i] = ug[k, pp] + lag[pp, 0] + arm * lag[pp, 1]
+    if k == 0:
+        for i in range(3 * n):
+            z[i] = 0.0
+        for i in range(n):
+            z[2 * n + i] = -work[i]
+    else:
+        for r in range(3 * n):
+            acc = 0.0
+            for c in range(3 * n):
+                acc += step[r, c] * z[c]
+            for c in range(n):
+                acc += load[r, c] * work[c]
+            work[n + r] = acc
+        for r in range(3 * n):
+            z[r] = work[n + r]
+    for i in range(n):
+        work[i] += z[2 * n + i]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _physical_building(k, meas, par, ug, g, live, phys_m, phys_h, spec, row, col):
     """Step 2: the soil input of step ``k`` from the load groups and the physical building's
-    measured floor accelerations, corrected for the rocking equivalence (design §2.7)."""
+    measured floor accelerations, corrected for the rocking equivalence (design §2.7);
+    ``stabilised``: the measured less its model's under the same commanded base (the model,
+    solved with the soil, carries the rocking itself)."""
     u_now, lag = live.u_now, live.lag
     n_p = phys_m.size
     kgrp = g.shape[1]
     kappa = par[_KAPPA]
     pp = int(par[_PHYS])
+    stab = par[_STAB] != 0.0
+    if stab:
+        _model_response(k, par, ug, lag, phys_h, spec)
     for j in range(u_now.size):
         u_now[j] = 0.0
     for j in range(kgrp):
@@ -367,8 +438,8 @@ def _physical_building(k, meas, par, g, live, phys_m, phys_h, row, col):
             a += (phys_h[i] - kappa) * lag[pp, 1]
         row[col + n_p + i] = a
         row[col + 2 * n_p + i] = meas[n_p + 3 + i]
-        if par[_STAB] != 0.0:
-            a -= lag[pp, 0] + phys_h[i] * lag[pp, 1]
+        if stab:
+            a = meas[i] - spec.work[i]
         u_now[kgrp + 2 * pp] += phys_m[i] * a
         u_now[kgrp + 2 * pp + 1] += phys_m[i] * phys_h[i] * a
 
@@ -453,15 +524,15 @@ def _make_loop_step(soil_step, soil_output, soil_propagate, soil_complete, compe
         """Steps 2–5 of the loop at step ``k`` (module docstring) on a :class:`LoopFrame`;
         returns a status code."""
         par, coef, ug, g, soil_arrays = frame.par, frame.coef, frame.ug, frame.g, frame.soil
-        live, phys_m, phys_h, b, slin = frame.live, frame.phys_m, frame.phys_h, frame.b, \
-            frame.slin
+        live, phys_m, phys_h, spec = frame.live, frame.phys_m, frame.phys_h, frame.spec
+        b, slin = frame.b, frame.slin
         st, imp, comp, rec = frame.bstate, frame.imp, frame.comp, frame.rec
         npl = live.lag.shape[0]
         kgrp = g.shape[1]
         row = rec[k]
         cmd, lag = live.cmd, live.lag
         col = _NFIXED + 6 * npl
-        _physical_building(k, meas, par, g, live, phys_m, phys_h, row, col)
+        _physical_building(k, meas, par, ug, g, live, phys_m, phys_h, spec, row, col)
         col += 3 * phys_m.size
         if par[_STAB] != 0.0 and k > 0:
             # 3+4 solved together: numerical buildings and the soil's output at t_k
@@ -590,6 +661,8 @@ class PartitionedTest:
         self.exact_rocking = bool(lab.applies_rocking)
         self._check_stability(force)
         self.ss = soil_state_space(model, coupling, dt, self.physical.name)
+        #: the soil model's load-group inputs per step (:func:`soil_loads`)
+        self.loads = soil_loads(model, excitation, coupling, self.physical.name)
         names = model.platform_names
         self.cols = Columns(len(names), self.physical.n, sum(b.n for b in self.numerical))
         self.n_steps = excitation.time.size
@@ -598,7 +671,8 @@ class PartitionedTest:
         bundles = self._pack()
         live = self._live
         self.compensator: Compensator = build_compensator(CompensatorContext(
-            dt=dt, n_steps=self.n_steps, excitation=excitation, platform=int(self.par[_PHYS]),
+            dt=dt, n_steps=self.n_steps, excitation=replace(excitation, soil=self.loads),
+            platform=int(self.par[_PHYS]),
             kappa=self.physical.kappa, soil=self.ss,
             live={"state": live.state, "u_now": live.u_now, "lag": live.lag},
             settings=compensation or Compensation(), table_model=table_model))
@@ -623,9 +697,9 @@ class PartitionedTest:
         if self.radius > 1.0 + 1e-9 and not force:
             raise LoopUnstable(
                 f"the coupled step is unstable with coupling {self.coupling!r}: spectral "
-                f"radius {self.radius:.4f} > 1 (the buildings' rigid-body added mass is too "
-                "large for the explicit exchange); use test.coupling = 'stabilised', or "
-                "test.force = true to run it anyway")
+                f"radius {self.radius:.4f} > 1 (the buildings' added mass is too large for the "
+                "exchange one step late); use test.coupling = 'stabilised', or test.force = "
+                "true to run it anyway")
 
     def _parameters(self) -> np.ndarray:
         an = self.model.config.analysis
@@ -653,12 +727,15 @@ class PartitionedTest:
                              jac=np.zeros((nb + 2 * npl, nb + 2 * npl)),
                              zvec=np.zeros(nb + 2 * npl), yacc=np.zeros(2 * npl))
         slin = coef[newmark.MA0] * np.diag(b.m) + coef[newmark.A1] * b.c
-        exc = self.excitation
+        phys = self.physical
+        step, load = newmark.linear_step_map(np.diag(phys.masses), phys.damping_matrix,
+                                             phys.stiffness_matrix, coef)[:2]
+        spec = PhysicalModel(np.ascontiguousarray(step), np.ascontiguousarray(load),
+                             np.zeros(3 * phys.n), np.zeros(4 * phys.n))
         self._live = live
-        return (self.par, coef, np.ascontiguousarray(exc.platform),
-                np.ascontiguousarray(exc.soil), ss.arrays, live,
-                np.array(self.physical.masses, float), np.array(self.physical.heights, float),
-                b, slin, building_state(nb), imp)
+        return (self.par, coef, np.ascontiguousarray(self.excitation.platform), self.loads,
+                ss.arrays, live, np.array(phys.masses, float), np.array(phys.heights, float),
+                spec, b, slin, building_state(nb), imp)
 
     # ------------------------------------------------------------------ running
     def open(self) -> None:

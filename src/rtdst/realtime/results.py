@@ -117,11 +117,13 @@ def _soil_signals(rec: np.ndarray, cols) -> dict[str, tuple]:
                                           {"units": "rad/s2", "long_name": "platform rocking "
                                            "acceleration φ̈_c (soil output)"}),
         "coupling_shear": (dims, coupling[:, 0::2],
-                           {"units": "N", "long_name": "interaction force on the soil: base "
-                            "shear Σ m a of the building(s) on the platform (Eq. 8)"}),
+                           {"units": "N", "long_name": "interaction force input to the soil "
+                            "model: base shear Σ m a of the building(s) on the platform (Eq. "
+                            "8); stabilised coupling: the physical building's beyond its "
+                            "model (design §2.5)"}),
         "coupling_moment": (dims, coupling[:, 1::2],
-                            {"units": "N m", "long_name": "interaction moment on the soil: "
-                             "Σ m h a (Eq. 8)"}),
+                            {"units": "N m", "long_name": "interaction moment input to the soil "
+                             "model: Σ m h a (Eq. 8), as coupling_shear"}),
     }
 
 

@@ -1,7 +1,8 @@
 """State-space step of the soil substructure D in the real-time test (design §2.5, paper Eq. 8).
 
-The reduced soil ``M q̈ + C* q̇ + K* q = B_in u(t)`` (``M = I`` for the paper's coupling, ``I +
-Σ B_jᵀ M_j B_j`` for the ``stabilised`` one) is advanced in state-space form ``x = [q, q̇]``,
+The reduced soil ``M q̈ + C* q̇ + K* q = B_in u(t)`` (``M = I`` for the paper's coupling; for
+the ``stabilised`` one the physical building's linear model is attached, :class:`AttachedBuilding`,
+with the coupled mass of design §2.4) is advanced in state-space form ``x = [q, q̇]``,
 ``ẋ = A x + B u``, by its *exact* discretisation at the loop step ``h``:
 
     x_{k+1} = Φ x_k + Γ0 u_k + Γ1 u_{k+1}
@@ -304,6 +305,36 @@ def _dense(x) -> np.ndarray:
     return np.asarray(x.toarray() if sp.issparse(x) else x, dtype=float)
 
 
+class AttachedBuilding(NamedTuple):
+    """A linear shear building solved with the soil (design §2.4): branch coupling
+    ``coupling = B_j`` (``n × m``), floor ``masses``, ``damping`` and ``stiffness`` on the
+    floor displacements relative to the moving base, standing on ``platform``."""
+
+    platform: str
+    coupling: np.ndarray
+    masses: np.ndarray
+    damping: np.ndarray
+    stiffness: np.ndarray
+
+    def attach(self, mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray,
+               b_in: np.ndarray, readout: np.ndarray, n_groups: int
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The soil's ``M, C, K, B_in`` and platform readout with the building's storeys
+        appended and its record ``ü_gj`` as the input after the ``n_groups`` load groups."""
+        m, n = mass.shape[0], self.masses.size
+        bj = np.asarray(self.coupling, float)
+        mj = np.diag(np.asarray(self.masses, float))
+        big_m = np.block([[mass + bj.T @ mj @ bj, bj.T @ mj], [mj @ bj, mj]])
+        big_c = np.zeros((m + n, m + n))
+        big_k = np.zeros((m + n, m + n))
+        big_c[:m, :m], big_c[m:, m:] = damping, self.damping
+        big_k[:m, :m], big_k[m:, m:] = stiffness, self.stiffness
+        ground = -np.concatenate([bj.T @ self.masses, self.masses])[:, None]
+        inputs = np.vstack([b_in, np.zeros((n, b_in.shape[1]))])
+        big_b = np.hstack([inputs[:, :n_groups], ground, inputs[:, n_groups:]])
+        return big_m, big_c, big_k, big_b, np.hstack([readout, np.zeros((readout.shape[0], n))])
+
+
 # --------------------------------------------------------------------------- the class
 class SoilStateSpace:
     """Exact discrete state-space model of ``M q̈ + C q̇ + K q = B_in u`` (design §2.5).
@@ -574,7 +605,7 @@ class SoilStateSpace:
     # ------------------------------------------------------------------ the branch model
     @classmethod
     def for_branch(cls, soil, platforms: Sequence[str], dt: float, *,
-                   added_mass: np.ndarray | None = None, hold: Hold = "foh",
+                   building: AttachedBuilding | None = None, hold: Hold = "foh",
                    method: Method = "auto", cond_limit: float = 1e8) -> SoilStateSpace:
         """Eq. 8 for a :class:`rtdst.branch.model.SoilModel` (reduced or small full-order).
 
@@ -583,19 +614,29 @@ class SoilStateSpace:
         and overturning moment ``R_jᵀ M_j a_j`` of the building(s) on it (summed when several
         stand on one), so ``B_in = [−load, −T_p1ᵀ, −T_p2ᵀ, …]`` (``B_jᵀ M_j a_j = T_jᵀ [V, Mot]``).
         Outputs ``y = [u_c, φ_c per platform …, ü_c, φ̈_c per platform …]``.
-        ``added_mass = Σ B_jᵀ M_j B_j`` gives the ``stabilised`` coupling's
-        ``M = M_s + added_mass`` (design §2.5).
+
+        ``building`` (the ``stabilised`` coupling's model of the physical building, design
+        §2.5) is solved with the soil as in the monolithic equations (design §2.4): the
+        state gains its storeys ``q_j`` (relative to the moving base), ``M = [[M_s + B_jᵀ
+        M_j B_j, B_jᵀ M_j], [M_j B_j, M_j]]``, and one input follows the load groups, the
+        record under it ``ü_gj`` (loading ``−[B_jᵀ; I] M_j 1 ü_gj``); its platform's
+        ``V, Mot`` are then what the building does beyond the model.
         """
         mass = _dense(soil.mass)
-        if added_mass is not None:
-            mass = mass + np.asarray(added_mass, float)
+        stiffness, damping = _dense(soil.stiffness), _dense(soil.damping)
         readouts = [np.asarray(soil.readout[p], float) for p in platforms]
-        b_in = np.hstack([-np.asarray(soil.load, float)] + [-t.T for t in readouts])
-        t_all = np.vstack(readouts) if readouts else None
-        ss = cls(soil.stiffness, soil.damping, b_in, dt, M_star=mass, out_pos=t_all,
-                 out_acc=t_all, hold=hold, method=method, cond_limit=cond_limit)
-        k = np.asarray(soil.load).shape[1]
-        ss.input_names = [f"g{i}" for i in range(k)] + [
+        load = -np.asarray(soil.load, float)
+        m, k = mass.shape[0], load.shape[1]
+        b_in = np.hstack([load] + [-t.T for t in readouts])
+        t_all = np.vstack(readouts) if readouts else np.zeros((0, m))
+        ground: list[str] = []
+        if building is not None:
+            mass, damping, stiffness, b_in, t_all = building.attach(
+                mass, damping, stiffness, b_in, t_all, k)
+            ground = [f"ug[{building.platform}]"]
+        ss = cls(stiffness, damping, b_in, dt, M_star=mass, out_pos=t_all, out_acc=t_all,
+                 hold=hold, method=method, cond_limit=cond_limit)
+        ss.input_names = [f"g{i}" for i in range(k)] + ground + [
             f"{q}[{p}]" for p in platforms for q in ("V", "Mot")]
         ss.output_names = ([f"{q}[{p}]" for p in platforms for q in ("u_c", "phi_c")]
                            + [f"{q}[{p}]" for p in platforms for q in ("a_c", "phi_dd_c")])
