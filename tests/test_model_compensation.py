@@ -12,8 +12,8 @@ from rtdst.realtime.partitioned import PartitionedTest
 from rtdst.results.criteria import criteria, tracking_criteria
 from rtdst.workflow import build, excitation_for, run_test, simulate
 
-# the paper's reduction: the static vectors of the platform criterion are stiff Ritz modes
-# whose platform accelerations the table cannot follow (design §13.4)
+# the paper's reduction (with the platform criterion S1's rocking equivalence is 1.62 % off
+# in top acceleration, design §13.4; its tracking is checked below)
 SMALL = {"soil.dimension": 2, "soil.element_size": 2.0, "ground_motion.duration": 6.0,
          "reduction.criterion": "participation"}
 # a virtual table that is exactly "pure delay + 2nd-order servo": no band, no CSI, no noise
@@ -72,6 +72,21 @@ def test_model_method_tracks_a_paper_record_within_one_percent():
     j_poly = tracking_criteria(poly["table_target"].values, poly["table_achieved"].values,
                                model.dt)
     assert j_poly["J2"] > 3 * crit["J2"]
+
+
+def test_model_method_tracks_with_the_platform_criterion():
+    """The same test with the platform criterion's flexible platforms: the stabilised
+    coupling solves S1's model with the soil, so the prediction extrapolates only what S1
+    does beyond it, and the table tracks within the goal (measured J2 0.89 %; 5.06 % when
+    the model of S1 was its rigid-body added mass). S1's top acceleration is 1.62 % NRMS
+    off, the paper's rocking equivalence (0.17 % with exact rocking, design §13.4)."""
+    cfg = _config(**{"reduction.criterion": "platform"})
+    model = build(cfg)
+    exc = excitation_for(model)
+    crit = criteria(run_test(model, exc), simulate(model, exc))
+    assert crit["J2"] <= 1.0
+    assert abs(crit["J1"]) < 0.1
+    assert crit["J4"] < 1.0
 
 
 def test_model_method_needs_a_table_model():
