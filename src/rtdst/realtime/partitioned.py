@@ -85,20 +85,36 @@ def nominal_model(model: SystemModel, physical: str) -> AttachedBuilding:
                             b.stiffness_matrix)
 
 
-def soil_state_space(model: SystemModel, coupling: Coupling, dt: float,
-                     physical: str) -> SoilStateSpace:
+def soil_state_space(model: SystemModel, coupling: Coupling, dt: float, physical: str,
+                     excitation: Excitation | None = None) -> SoilStateSpace:
     """Eq. 8 as an exact FOH state-space model; ``stabilised`` solves the physical
-    building's linear model with the soil (inputs: the load groups, its record, then ``V,
-    Mot`` per platform; the numerical buildings are solved with the soil in the loop)."""
-    attached = nominal_model(model, physical) if coupling == "stabilised" else None
-    return SoilStateSpace.for_branch(model.soil, model.platform_names, dt, building=attached)
+    building's linear model with the soil (inputs: the load groups, its record where no
+    group of ``excitation`` is the same, then ``V, Mot`` per platform; the numerical
+    buildings are solved with the soil in the loop)."""
+    if coupling != "stabilised":
+        return SoilStateSpace.for_branch(model.soil, model.platform_names, dt)
+    group = None if excitation is None else _ground_group(model, excitation, physical)
+    return SoilStateSpace.for_branch(model.soil, model.platform_names, dt,
+                                     building=nominal_model(model, physical),
+                                     ground_group=group)
+
+
+def _ground_group(model: SystemModel, excitation: Excitation, physical: str) -> int | None:
+    """The soil load group whose acceleration is the physical building's record, if any."""
+    p = model.platform_names.index(model.building(physical).platform)
+    record = excitation.platform[:, p]
+    for i in range(excitation.soil.shape[1]):
+        if np.array_equal(excitation.soil[:, i], record):
+            return i
+    return None
 
 
 def soil_loads(model: SystemModel, excitation: Excitation, coupling: Coupling,
                physical: str) -> np.ndarray:
     """The soil model's load-group inputs per step: the soil's groups, and for
-    ``stabilised`` the physical building's record after them (:func:`soil_state_space`)."""
-    if coupling != "stabilised":
+    ``stabilised`` the physical building's record after them where no group is the same
+    (:func:`soil_state_space`)."""
+    if coupling != "stabilised" or _ground_group(model, excitation, physical) is not None:
         return np.ascontiguousarray(excitation.soil)
     p = model.platform_names.index(model.building(physical).platform)
     return np.ascontiguousarray(np.column_stack([excitation.soil, excitation.platform[:, p]]))
@@ -660,7 +676,7 @@ class PartitionedTest:
         self.dt = dt
         self.exact_rocking = bool(lab.applies_rocking)
         self._check_stability(force)
-        self.ss = soil_state_space(model, coupling, dt, self.physical.name)
+        self.ss = soil_state_space(model, coupling, dt, self.physical.name, excitation)
         #: the soil model's load-group inputs per step (:func:`soil_loads`)
         self.loads = soil_loads(model, excitation, coupling, self.physical.name)
         names = model.platform_names

@@ -317,10 +317,11 @@ class AttachedBuilding(NamedTuple):
     stiffness: np.ndarray
 
     def attach(self, mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray,
-               b_in: np.ndarray, readout: np.ndarray, n_groups: int
+               b_in: np.ndarray, readout: np.ndarray, n_groups: int, group: int | None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The soil's ``M, C, K, B_in`` and platform readout with the building's storeys
-        appended and its record ``ü_gj`` as the input after the ``n_groups`` load groups."""
+        appended; its record ``ü_gj`` loads through load group ``group`` when that group
+        carries the same record, else as one more input after the ``n_groups`` groups."""
         m, n = mass.shape[0], self.masses.size
         bj = np.asarray(self.coupling, float)
         mj = np.diag(np.asarray(self.masses, float))
@@ -331,7 +332,11 @@ class AttachedBuilding(NamedTuple):
         big_k[:m, :m], big_k[m:, m:] = stiffness, self.stiffness
         ground = -np.concatenate([bj.T @ self.masses, self.masses])[:, None]
         inputs = np.vstack([b_in, np.zeros((n, b_in.shape[1]))])
-        big_b = np.hstack([inputs[:, :n_groups], ground, inputs[:, n_groups:]])
+        if group is not None:
+            inputs[:, group] += ground[:, 0]
+            big_b = inputs
+        else:
+            big_b = np.hstack([inputs[:, :n_groups], ground, inputs[:, n_groups:]])
         return big_m, big_c, big_k, big_b, np.hstack([readout, np.zeros((readout.shape[0], n))])
 
 
@@ -605,7 +610,8 @@ class SoilStateSpace:
     # ------------------------------------------------------------------ the branch model
     @classmethod
     def for_branch(cls, soil, platforms: Sequence[str], dt: float, *,
-                   building: AttachedBuilding | None = None, hold: Hold = "foh",
+                   building: AttachedBuilding | None = None, ground_group: int | None = None,
+                   hold: Hold = "foh",
                    method: Method = "auto", cond_limit: float = 1e8) -> SoilStateSpace:
         """Eq. 8 for a :class:`rtdst.branch.model.SoilModel` (reduced or small full-order).
 
@@ -618,9 +624,10 @@ class SoilStateSpace:
         ``building`` (the ``stabilised`` coupling's model of the physical building, design
         §2.5) is solved with the soil as in the monolithic equations (design §2.4): the
         state gains its storeys ``q_j`` (relative to the moving base), ``M = [[M_s + B_jᵀ
-        M_j B_j, B_jᵀ M_j], [M_j B_j, M_j]]``, and one input follows the load groups, the
-        record under it ``ü_gj`` (loading ``−[B_jᵀ; I] M_j 1 ü_gj``); its platform's
-        ``V, Mot`` are then what the building does beyond the model.
+        M_j B_j, B_jᵀ M_j], [M_j B_j, M_j]]``, and the record under it ``ü_gj`` loads
+        ``−[B_jᵀ; I] M_j 1 ü_gj``: through load group ``ground_group`` where that group is
+        the same record, else as one more input after the load groups. Its platform's ``V,
+        Mot`` are then what the building does beyond the model.
         """
         mass = _dense(soil.mass)
         stiffness, damping = _dense(soil.stiffness), _dense(soil.damping)
@@ -632,8 +639,8 @@ class SoilStateSpace:
         ground: list[str] = []
         if building is not None:
             mass, damping, stiffness, b_in, t_all = building.attach(
-                mass, damping, stiffness, b_in, t_all, k)
-            ground = [f"ug[{building.platform}]"]
+                mass, damping, stiffness, b_in, t_all, k, ground_group)
+            ground = [f"ug[{building.platform}]"] if ground_group is None else []
         ss = cls(stiffness, damping, b_in, dt, M_star=mass, out_pos=t_all, out_acc=t_all,
                  hold=hold, method=method, cond_limit=cond_limit)
         ss.input_names = [f"g{i}" for i in range(k)] + ground + [
