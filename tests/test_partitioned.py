@@ -140,6 +140,25 @@ def test_stabilised_is_stable_with_a_specimen_unlike_its_model(criterion: str):
                                specimen=specimen) < 1.0, scale
 
 
+def test_the_record_under_s1_loads_its_model_with_or_without_a_shared_group():
+    """The stabilised coupling's model of S1 takes S1's record through the soil load group
+    that carries it (the paper's cases) or, where none does, as one more soil input: the
+    same loop either way (a group perturbed by 1e-15 forces the second path)."""
+    model = build(with_overrides(paper_config(), {**SMALL, "ground_motion.duration": 2.0,
+                                                  "reduction.criterion": "platform"}))
+    exc = excitation_for(model)
+    other = dataclasses.replace(exc, soil=exc.soil * (1.0 + 1e-15))
+    runs = []
+    for e in (exc, other):
+        lab = VirtualLab.ideal(specimen_for(model.config, model.building("S1")))
+        test = PartitionedTest(model, e, lab)
+        runs.append((test.ss.n_in, run_test(model, e, lab=lab)))
+    assert runs[1][0] == runs[0][0] + 1
+    for name in ("S1_displacement", "S2_displacement", "platform_acceleration"):
+        a, b = (r[1][name].values for r in runs)
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-9 * np.abs(a).max())
+
+
 def test_paper_system_loop_is_stable_with_both_couplings():
     model, _, _ = _case()
     for coupling in ("paper", "stabilised"):

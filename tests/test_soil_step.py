@@ -256,6 +256,15 @@ def test_an_attached_rigid_building_is_its_added_mass() -> None:
     u = _inputs(2000, 5)
     y, y_ref = ss.simulate(u), rigid.simulate(u)
     assert np.abs(y - y_ref).max() < 1e-4 * np.abs(y_ref).max(axis=0).min()
+    # the record through a load group that carries it: the same model, one input fewer
+    shared = SoilStateSpace.for_branch(soil, ["P1"], DT, building=building, ground_group=1)
+    assert shared.input_names == ["g0", "g1", "V[P1]", "Mot[P1]"]
+    u_shared = u[:, [0, 1, 3, 4]].copy()
+    u_shared[:, 1] = u[:, 2]
+    u_both = u.copy()
+    u_both[:, 1] = u[:, 2]
+    np.testing.assert_allclose(shared.simulate(u_shared), ss.simulate(u_both), rtol=1e-12,
+                               atol=1e-12 * np.abs(y).max())
     # a flexible one does not: its storeys isolate the soil from part of its mass
     flexible = SoilStateSpace.for_branch(soil, ["P1"], DT,
                                          building=_attached(soil, soil.stiffness.max()))
