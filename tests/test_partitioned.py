@@ -165,6 +165,14 @@ def test_paper_system_loop_is_stable_with_both_couplings():
         assert spectral_radius(model, coupling, model.dt, "S1") < 1.0
 
 
+def test_the_paper_3d_system_with_the_platform_criterion_runs_stabilised():
+    """The paper's 3-D system (1 m, viscoelastic sides) with the platform criterion: the
+    stabilised loop's radius is the soil's own (measured 0.99971; 1.0033, refused, while the
+    model of S1 was its rigid-body added mass, design §13.5)."""
+    model = build(with_overrides(paper_config(), {"reduction.criterion": "platform"}))
+    assert spectral_radius(model, "stabilised", model.dt, "S1") < 1.0
+
+
 def test_delay_compensation_reduces_the_error():
     """A 10 ms pure delay (no servo, no CSI, no noise): 2nd-order extrapolation over a 20 ms
     window cuts S1's top-floor peak error by more than half and its NRMS error by more than
