@@ -706,7 +706,8 @@ class PartitionedTest:
             platform=int(self.par[_PHYS]), rocking=self.rocking, soil=self.ss,
             live={"state": live.state, "u_now": live.u_now, "lag": live.lag, "cmd": live.cmd,
                   "rock_state": live.rock_state},
-            settings=compensation or Compensation(), table_model=table_model))
+            settings=compensation or Compensation(), table_model=table_model,
+            specimen=self.physical))
         #: the kernel's arguments after ``(k, meas)``, in the order of :data:`LOOP_FIELDS`
         self._bundles = (*bundles, self.compensator.arrays, self.rec)
         self._frame = LoopFrame(*self._bundles)

@@ -44,7 +44,8 @@ class CompensatorContext:
     last ``(ü_c, φ̈_c)``, ``cmd`` whose ``[3]`` is the table's rocking term ``r = K[φ̈_c]`` of
     this step, ``rock_state`` the equivalence filter's state after it); ``settings`` the
     ``[test.compensation]``
-    section; ``table_model`` the ``[test.table_model]`` section, or None.
+    section; ``table_model`` the ``[test.table_model]`` section, or None; ``specimen`` the
+    physical building's numerical model (the nominal specimen), or None.
     """
 
     dt: float
@@ -56,6 +57,7 @@ class CompensatorContext:
     live: dict[str, np.ndarray]
     settings: Compensation
     table_model: Any = None
+    specimen: Any = None
 
 
 class Compensator(ABC):

@@ -25,8 +25,10 @@ Q₁ q``: on the full inverse's boosted lowest frequencies a varying gain would 
 table's displacement, which the table limits check.
 
 What the model and the outer loop still miss — a yielding specimen's force, design §12.6 —
-the disturbance observer of :mod:`~rtdst.realtime.compensation.disturbance` predicts over
-the same horizon, and ``Q₁`` of its prediction is taken off the command.
+is predicted over the same horizon and ``Q₁`` of the prediction taken off the command: the
+specimen's pull fed forward from its nominal model
+(:mod:`~rtdst.realtime.compensation.interaction`), and what is left as the disturbance
+observer of :mod:`~rtdst.realtime.compensation.disturbance` sees it.
 """
 
 from __future__ import annotations
@@ -49,14 +51,20 @@ from rtdst.realtime.compensation.disturbance import (
     observer_predict,
     observer_step,
 )
+from rtdst.realtime.compensation.interaction import (
+    InteractionFeedForward,
+    interaction_advance,
+    interaction_begin,
+    interaction_step,
+)
 from rtdst.realtime.compensation.polynomial import extrapolate_eval, polynomial_fit_matrix
 from rtdst.realtime.inverse import InverseFilter, filter_step
 from rtdst.realtime.rocking import rocking_step
 
 # parameter slots
 (_DT, _HORIZON, _PLAT, _KGRP, _NPL, _ADAPT, _GMIN, _GMAX, _GRATE, _OBS,
- _TAUF) = range(11)
-_NPAR = 11
+ _TAUF, _CSI) = range(12)
+_NPAR = 12
 # diag slots: horizon (s, recorded as the delay estimate), gain, the inverse's last input
 _D_DELAY, _D_GAIN, _D_INPUT = 0, 1, 2
 
@@ -75,7 +83,7 @@ def make_model_kernel(soil_step):
     def model_kernel(k, desired, achieved, sent, arrays):
         (diag, par, ug, g, soil_arrays, state, u_now, lag, scratch, ua, ub, y, fit, hist,
          iphi, ig0, ig1, ic, idv, ist, gphi, gg0, gg1, gc, gdv, gst, est_par, est_state, cbuf,
-         abuf, obs, ost, cmd, rsos, rstate, rscratch) = arrays
+         abuf, obs, ost, cmd, rsos, rstate, rscratch, csi) = arrays
         dt = par[_DT]
         p = int(par[_PLAT])
         kgrp = int(par[_KGRP])
@@ -112,6 +120,14 @@ def make_model_kernel(soil_step):
             rscratch[i, 1] = rstate[i, 1]
         before = ug[k, p] + lag[p, 0] + cmd[3]
         value = before
+        # the yielding specimen's pull on the table: its shadow to t_k under the measured
+        # table acceleration, then over the horizon under the target
+        pull = 0.0
+        if par[_CSI] != 0.0:
+            pull = interaction_step(csi, achieved, k == 0)
+            interaction_begin(csi)
+        pull_now = pull
+        pull_before = pull
         for s in range(1, steps + 1):
             kk = min(k + s, last)
             for j in range(kgrp):
@@ -124,7 +140,11 @@ def make_model_kernel(soil_step):
             before = value
             value = ug[kk, p] + y[2 * npl + 2 * p] + rocking_step(rsos, rscratch,
                                                                    y[2 * npl + 2 * p + 1])
-        predicted = before + (ahead - (steps - 1)) * (value - before)
+            if par[_CSI] != 0.0:
+                pull_before = pull
+                pull = interaction_advance(csi, value)
+        frac = ahead - (steps - 1)
+        predicted = before + frac * (value - before)
         # the gain corrects the command of an inverse that leaves the high-pass alone: the
         # full inverse boosts the lowest frequencies, and a varying gain on them would drift
         # the table's displacement (its stroke)
@@ -132,15 +152,19 @@ def make_model_kernel(soil_step):
         full = filter_step(iphi, ig0, ig1, ic, idv, ist, predicted, k == 0)
         plain = filter_step(gphi, gg0, gg1, gc, gdv, gst, predicted, k == 0)
         command = full + (1.0 / diag[_D_GAIN] - 1.0) * plain
+        # what the model does not predict — the yielding specimen's pull fed forward, and
+        # what the observer still sees — predicted over the same horizon and taken off
+        # through the inverse that leaves the high-pass alone
+        correction = pull_before + frac * (pull - pull_before)
         if par[_OBS] != 0.0:
-            # what the model does not predict (the yielding specimen), predicted over the
-            # same horizon and taken off through the inverse that leaves the high-pass alone;
             # the observer's model runs with the outer loop's delay and gain, so it sees only
-            # what neither explains (else it would undo the outer loop's correction)
-            observer_step(obs, sent, achieved, (diag[_D_DELAY] - par[_TAUF]) / dt,
+            # what neither explains (else it would undo the outer loop's correction), and
+            # without the pull the feed-forward accounts for
+            observer_step(obs, sent, achieved - pull_now, (diag[_D_DELAY] - par[_TAUF]) / dt,
                           diag[_D_GAIN], k == 0)
-            command -= filter_step(gphi, gg0, gg1, gc, gdv, ost,
-                                   observer_predict(obs, ahead), k == 0)
+            correction += observer_predict(obs, ahead)
+        if par[_OBS] != 0.0 or par[_CSI] != 0.0:
+            command -= filter_step(gphi, gg0, gg1, gc, gdv, ost, correction, k == 0)
         return command
 
     return model_kernel
@@ -231,6 +255,12 @@ class ModelCompensator(Compensator):
         par[_TAUF] = self.inverse.tau_filter
         obs = (self.observer.new_arrays() if self.observer is not None
                else DisturbanceObserver.idle_arrays(dt))
+        path = getattr(tm, "force_path", None)
+        self.interaction = InteractionFeedForward.design(context.specimen, path, dt) \
+            if s.interaction and path is not None and context.specimen is not None else None
+        par[_CSI] = float(self.interaction is not None)
+        csi = (self.interaction.new_arrays() if self.interaction is not None
+               else InteractionFeedForward.idle_arrays(dt))
         self.arrays = (diag, par, np.ascontiguousarray(exc.platform),
                        np.ascontiguousarray(exc.soil), soil.arrays, live["state"],
                        live["u_now"], live["lag"], soil.new_state(), np.zeros(soil.n_in),
@@ -241,7 +271,7 @@ class ModelCompensator(Compensator):
                        q.d, q.new_state(), plain.phi, plain.g0, plain.g1, plain.c, plain.d,
                        plain.new_state(), est.par, est.state, est.cbuf, est.abuf, obs,
                        plain.new_state(), live["cmd"], context.rocking.sos,
-                       live["rock_state"], context.rocking.new_state())
+                       live["rock_state"], context.rocking.new_state(), csi)
         self.kernel = make_model_kernel(soil.kernels.step)
 
 
