@@ -5,6 +5,7 @@ the robustness of the default compensation to a table that is not the one identi
                                              [--grid-duration 12] [--baseline]
                                              [--rocking base_shear]
                                              [--grid-record elcentro --grid-pga 0.07]
+                                             [--set reduction.criterion=platform ...]
 
 1. **Cases** — each of the paper's seven load cases (paper §4.1) on the built-in system with
    its defaults (virtual lab, default compensation), real-time pacing off: S1's NRMS error,
@@ -22,6 +23,9 @@ the robustness of the default compensation to a table that is not the one identi
    each at 0.7, 1 and 1.3 times the values the default table model was identified on (the
    whole 3 × 3 × 3 grid), compensation unchanged.
 
+``--set key=value`` (repeatable, dotted keys, TOML values) changes the configuration of every
+case and of the grid, as on ``rtdst paper``.
+
 Targets (design §12.5): S1 NRMS ≤ 3 %, |peak error| ≤ 1 %, |lag| ≤ 0.5 ms; table |J1| ≤ 0.5 ms,
 J2 ≤ 5 % (measured) and J2_achieved ≤ 5 % (true); on the grid S1 NRMS ≤ 6 % and no
 instability. The JSON says which are met.
@@ -34,6 +38,7 @@ import argparse
 import itertools
 import sys
 import time
+import tomllib
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -103,10 +108,25 @@ def _worst(scores: dict) -> dict:
             "table_nrms_achieved_pct": scores["table"]["J2_achieved_pct"]}
 
 
-def run_cases(method: str | None, rocking: str | None = None) -> list[dict]:
+def _parse_set(items: list[str]) -> dict:
+    """``key=value`` pairs to overrides, each value read as TOML (a bare word as a string)."""
+    over = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise SystemExit(f"--set {item!r}: expected key=value")
+        try:
+            over[key.strip()] = tomllib.loads(f"v = {value}")["v"]
+        except tomllib.TOMLDecodeError:
+            over[key.strip()] = value
+    return over
+
+
+def run_cases(method: str | None, rocking: str | None = None,
+              extra: dict | None = None) -> list[dict]:
     rows = []
     for record, pga in PAPER_PROGRAMME:
-        over = {"ground_motion.record": record, "ground_motion.pga_g": pga}
+        over = {**(extra or {}), "ground_motion.record": record, "ground_motion.pga_g": pga}
         if method is not None:
             over["test.compensation.method"] = method
         if rocking is not None:
@@ -136,8 +156,9 @@ def run_cases(method: str | None, rocking: str | None = None) -> list[dict]:
     return rows
 
 
-def run_grid(duration: float, record: str = "elcentro", pga: float = 0.07) -> list[dict]:
-    base = with_overrides(paper_config(), {"ground_motion.record": record,
+def run_grid(duration: float, record: str = "elcentro", pga: float = 0.07,
+             extra: dict | None = None) -> list[dict]:
+    base = with_overrides(paper_config(), {**(extra or {}), "ground_motion.record": record,
                                            "ground_motion.pga_g": pga,
                                            "ground_motion.duration": duration})
     model = build(base)
@@ -181,21 +202,26 @@ def main() -> None:
     parser.add_argument("--rocking", default=None,
                         help="also run the cases with this rocking equivalence (base_shear: "
                              "the paper's)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="KEY=VALUE",
+                        help="configuration override for every run (repeatable), e.g. "
+                             "reduction.criterion=platform")
     args = parser.parse_args()
+    extra = _parse_set(args.overrides)
     t0 = time.perf_counter()
     print("the seven paper cases, default settings:")
-    cases = run_cases(None)
+    cases = run_cases(None, extra=extra)
     baseline = None
     if args.baseline:
         print("the same with the polynomial method (previous default):")
-        baseline = run_cases("polynomial")
+        baseline = run_cases("polynomial", extra=extra)
     other = None
     if args.rocking:
         print(f"the same with rocking_equivalence = {args.rocking!r}:")
-        other = run_cases(None, args.rocking)
+        other = run_cases(None, args.rocking, extra)
     print(f"robustness grid ({args.grid_record} {args.grid_pga:g} g, "
           f"{args.grid_duration:g} s):")
-    grid = run_grid(args.grid_duration, args.grid_record, args.grid_pga)
+    grid = run_grid(args.grid_duration, args.grid_record, args.grid_pga, extra)
     summary = {
         "cases_meeting_every_target": [c["case"] for c in cases if all(c["met"].values())],
         "targets_met_by_case": {c["case"]: c["met"] for c in cases},
@@ -212,7 +238,7 @@ def main() -> None:
         "benchmark": "tracking of the paper's seven cases (default settings, real time off) "
                      "and robustness grid of the default compensation",
         "targets": TARGETS, "summary": summary, "cases": cases, "baseline": baseline,
-        "other_rocking": other,
+        "overrides": extra, "other_rocking": other,
         "grid": {"record": args.grid_record, "pga_g": args.grid_pga,
                  "duration_s": args.grid_duration,
                  "points": grid},

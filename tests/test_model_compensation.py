@@ -31,8 +31,9 @@ def _config(**overrides):
 
 
 def test_inverse_of_a_known_servo_is_exact_in_band():
-    """Q(s) = F(s)/H_s(s) with H_s = ω²/(s²+2ζωs+ω²), F = (ω_f/(s+ω_f))²: Q H_s = F exactly,
-    and the discrete filter reproduces Q's response to a sine after its transient."""
+    """Q(s) = F(s)/H_s(s) with H_s = ω²/(s²+2ζωs+ω²), F the 2nd-order Butterworth
+    ω_f²/(s²+√2ω_f s+ω_f²): Q H_s = F exactly, τ_F = √2/ω_f (its DC group delay), and the
+    discrete filter reproduces Q's response to a sine after its transient."""
     from rtdst.config.schema import TableModelConfig
 
     model = TableModelConfig(**EXACT_MODEL)
@@ -42,8 +43,8 @@ def test_inverse_of_a_known_servo_is_exact_in_band():
     f = np.array([0.5, 2.0, 10.0, 30.0])
     s = 2j * np.pi * f
     np.testing.assert_allclose(q.response(f) * w**2 / (s**2 + 2 * 0.7 * w * s + w**2),
-                               (wf / (s + wf)) ** 2, rtol=1e-12)
-    assert q.tau_filter == pytest.approx(2.0 / wf)
+                               wf**2 / (s**2 + np.sqrt(2) * wf * s + wf**2), rtol=1e-12)
+    assert q.tau_filter == pytest.approx(np.sqrt(2) / wf)
     t = np.arange(8192) * dt
     out = q.apply(np.sin(2 * np.pi * 5.0 * t))
     expect = np.abs(q.response(np.array([5.0]))[0]) * np.sin(
@@ -74,13 +75,12 @@ def test_model_method_tracks_a_paper_record_within_one_percent():
 
 
 def test_model_method_tracks_with_the_platform_criterion():
-    """The same test with the platform criterion's flexible platforms and the paper's
-    rocking equivalence κ φ̈: the stabilised coupling solves S1's model with the soil, so the
+    """The same test with the platform criterion's flexible platforms and the default modal
+    rocking equivalence K[φ̈]: the stabilised coupling solves S1's model with the soil, so the
     prediction extrapolates only what S1 does beyond it, and the table tracks within the
-    goal (measured J2 0.89 %; 5.06 % when the model of S1 was its rigid-body added mass;
-    1.10 % with the modal equivalence, design §13.4)."""
-    cfg = _config(**{"reduction.criterion": "platform",
-                     "test.rocking_equivalence": "base_shear"})
+    goal (measured J2 0.39 %; 1.10 % when the inverse's low-pass was a repeated real pole,
+    5.06 % when the model of S1 was its rigid-body added mass, design §13.5)."""
+    cfg = _config(**{"reduction.criterion": "platform"})
     model = build(cfg)
     exc = excitation_for(model)
     crit = criteria(run_test(model, exc), simulate(model, exc))

@@ -7,12 +7,16 @@ For the model ``H(s) = K e^{−sτ} R(s)`` of :mod:`rtdst.lab.identify` the feed
 
 with ``R̃`` the rational part ``R`` whose high-pass sections ``s²/(s² + 2ζω_h s + ω_h²)`` are
 kept only down to a floor ``ω_l`` (inverted as ``(s² + 2ζω_h s + ω_h²)/(s² + 2ζ_l ω_l s +
-ω_l²)``: a true inverse would integrate the command twice), and ``F(s) = (ω_f/(s + ω_f))^r``
-the low-pass of the model's relative degree ``r`` that makes ``Q`` proper; its low-frequency
-group delay ``τ_F = r/ω_f`` is added to the prediction horizon. ``Q`` is one state-space
-model discretised exactly for a piecewise-linear input (first-order hold) and stepped by
-:func:`filter_step` (numba, no allocation); :func:`forward_filter` is the model's rational
-part ``K R(s)`` the same way (the disturbance observer's prediction of the table, §12.6).
+ω_l²)``: a true inverse would integrate the command twice), and ``F(s)`` the Butterworth
+low-pass (corner ``ω_f``) of the model's relative degree ``r`` that makes ``Q`` proper; its
+low-frequency group delay ``τ_F = a_1/a_0`` of its denominator (``√2/ω_f`` for ``r = 2``) is
+added to the prediction horizon. What the prediction cannot undo is ``|F e^{iωτ_F} − 1|``:
+0.4 % at 20 Hz and 1.3 % at 30 Hz (``r = 2``, 100 Hz) against 3.9 % and 8.4 % for the
+repeated real pole ``(ω_f/(s + ω_f))^r`` with the same asymptote ``ω_f^r/s^r`` (design §13.5).
+``Q`` is one state-space model discretised exactly for a piecewise-linear input (first-order
+hold) and stepped by :func:`filter_step` (numba, no allocation); :func:`forward_filter` is
+the model's rational part ``K R(s)`` the same way (the disturbance observer's prediction of
+the table, §12.6).
 """
 
 from __future__ import annotations
@@ -120,12 +124,16 @@ class InverseFilter(DiscreteFilter):
                 den = np.polymul(den, _section(f * highpass_floor, floor_damping))
         order = (num.size - 1) - (den.size - 1)
         wf = 2 * np.pi * lowpass
+        tau = 0.0
         if order > 0:
-            den = np.polymul(den, np.poly(np.full(order, -wf)) / wf**order)
+            lp = scipy.signal.butter(order, wf, analog=True, output="ba")[1]
+            lp = lp / lp[-1]
+            tau = float(lp[-2])
+            den = np.polymul(den, lp)
         if np.any(np.roots(den).real >= 0) if den.size > 1 else False:
             raise ValueError("table model inverse: the model has a zero in the right "
                              "half-plane (not minimum phase); refit with fewer sections")
-        return cls.from_transfer(num, den, dt, tau_filter=max(order, 0) / wf)
+        return cls.from_transfer(num, den, dt, tau_filter=tau)
 
 
 @njit(cache=True, nogil=True)
