@@ -30,21 +30,24 @@ def _config(**overrides):
                                            "test.table_model": EXACT_MODEL, **overrides})
 
 
-def test_inverse_of_a_known_servo_is_exact_in_band():
-    """Q(s) = F(s)/H_s(s) with H_s = ω²/(s²+2ζωs+ω²), F the 2nd-order Butterworth
-    ω_f²/(s²+√2ω_f s+ω_f²): Q H_s = F exactly, τ_F = √2/ω_f (its DC group delay), and the
-    discrete filter reproduces Q's response to a sine after its transient."""
+@pytest.mark.parametrize("shape", ["real_pole", "butterworth"])
+def test_inverse_of_a_known_servo_is_exact_in_band(shape):
+    """Q(s) = F(s)/H_s(s) with H_s = ω²/(s²+2ζωs+ω²) and F = (ω_f/(s+ω_f))² (real pole) or
+    the Butterworth ω_f²/(s²+√2ω_f s+ω_f²): Q H_s = F exactly, τ_F = F's DC group delay
+    (2/ω_f, √2/ω_f), and the discrete filter reproduces Q's response to a sine after its
+    transient."""
     from rtdst.config.schema import TableModelConfig
 
     model = TableModelConfig(**EXACT_MODEL)
     dt = 1.0 / 1024.0
-    q = InverseFilter.design(model, dt, lowpass=100.0)
+    q = InverseFilter.design(model, dt, lowpass=100.0, shape=shape)
     w, wf = 2 * np.pi * 20.0, 2 * np.pi * 100.0
     f = np.array([0.5, 2.0, 10.0, 30.0])
     s = 2j * np.pi * f
+    a1 = 2.0 if shape == "real_pole" else np.sqrt(2.0)
     np.testing.assert_allclose(q.response(f) * w**2 / (s**2 + 2 * 0.7 * w * s + w**2),
-                               wf**2 / (s**2 + np.sqrt(2) * wf * s + wf**2), rtol=1e-12)
-    assert q.tau_filter == pytest.approx(np.sqrt(2) / wf)
+                               wf**2 / (s**2 + a1 * wf * s + wf**2), rtol=1e-12)
+    assert q.tau_filter == pytest.approx(a1 / wf)
     t = np.arange(8192) * dt
     out = q.apply(np.sin(2 * np.pi * 5.0 * t))
     expect = np.abs(q.response(np.array([5.0]))[0]) * np.sin(
@@ -75,18 +78,34 @@ def test_model_method_tracks_a_paper_record_within_one_percent():
 
 
 def test_model_method_tracks_with_the_platform_criterion():
-    """The same test with the platform criterion's flexible platforms and the default modal
-    rocking equivalence K[φ̈]: the stabilised coupling solves S1's model with the soil, so the
+    """The same test with the platform criterion's flexible platforms and the paper's
+    rocking equivalence κ φ̈: the stabilised coupling solves S1's model with the soil, so the
     prediction extrapolates only what S1 does beyond it, and the table tracks within the
-    goal (measured J2 0.39 %; 1.10 % when the inverse's low-pass was a repeated real pole,
-    5.06 % when the model of S1 was its rigid-body added mass, design §13.5)."""
-    cfg = _config(**{"reduction.criterion": "platform"})
+    goal (measured J2 0.89 %; 5.06 % when the model of S1 was its rigid-body added mass;
+    1.10 % with the modal equivalence, design §13.4)."""
+    cfg = _config(**{"reduction.criterion": "platform",
+                     "test.rocking_equivalence": "base_shear"})
     model = build(cfg)
     exc = excitation_for(model)
     crit = criteria(run_test(model, exc), simulate(model, exc))
     assert crit["J2"] <= 1.0
     assert abs(crit["J1"]) < 0.1
     assert crit["J4"] < 1.0
+
+
+def test_butterworth_inverse_tracks_the_platform_criterion_with_the_modal_equivalence():
+    """The same with the default modal equivalence K[φ̈] and the Butterworth inverse
+    low-pass: the flexible platforms put 19 % / 9 % of the target's RMS in 15–25 / 25–40 Hz,
+    where the real pole's |F e^{iωτ_F} − 1| is 4–8 % (J2 1.10 %), the Butterworth's
+    0.4–1.3 % (measured J2 0.39 %, design §13.5)."""
+    cfg = _config(**{"reduction.criterion": "platform",
+                     "test.compensation.model.lowpass_shape": "butterworth"})
+    model = build(cfg)
+    exc = excitation_for(model)
+    crit = criteria(run_test(model, exc), simulate(model, exc))
+    assert crit["J2"] <= 0.6
+    assert abs(crit["J1"]) < 0.1
+    assert crit["J4"] < 1.0 and crit["J5"] < 1.0
 
 
 def test_model_method_needs_a_table_model():

@@ -324,7 +324,9 @@ class NetworkLabConfig(_Section):
 class ModelCompensation(_Section):
     """Settings of the model-based feed-forward (``method = "model"``, design §12.2).
 
-    ``lowpass`` corner (Hz) of the low-pass that makes the model's inverse proper;
+    ``lowpass`` corner (Hz) of the low-pass that makes the model's inverse proper and
+    ``lowpass_shape`` its shape (``"real_pole"``, or ``"butterworth"``: flat in band, tracks
+    the platform criterion's 20–40 Hz better, design §13.5);
     ``highpass_floor`` the ratio down to which the table's high-pass is inverted and
     ``floor_damping`` its damping (``highpass_floor = None``: the pair, of a few, that undoes
     the high-pass best in 1–10 Hz while the table's displacement reference (the command
@@ -342,6 +344,7 @@ class ModelCompensation(_Section):
     """
 
     lowpass: Annotated[float, Field(gt=0.0, le=1000.0)] = 100.0
+    lowpass_shape: Literal["real_pole", "butterworth"] = "real_pole"
     highpass_floor: Annotated[float, Field(gt=0.0, le=1.0)] | None = None
     floor_damping: Annotated[float, Field(gt=0.0, le=1.0)] = 0.15
     stroke: Length = 0.8

@@ -7,12 +7,13 @@ For the model ``H(s) = K e^{−sτ} R(s)`` of :mod:`rtdst.lab.identify` the feed
 
 with ``R̃`` the rational part ``R`` whose high-pass sections ``s²/(s² + 2ζω_h s + ω_h²)`` are
 kept only down to a floor ``ω_l`` (inverted as ``(s² + 2ζω_h s + ω_h²)/(s² + 2ζ_l ω_l s +
-ω_l²)``: a true inverse would integrate the command twice), and ``F(s)`` the Butterworth
-low-pass (corner ``ω_f``) of the model's relative degree ``r`` that makes ``Q`` proper; its
-low-frequency group delay ``τ_F = a_1/a_0`` of its denominator (``√2/ω_f`` for ``r = 2``) is
-added to the prediction horizon. What the prediction cannot undo is ``|F e^{iωτ_F} − 1|``:
-0.4 % at 20 Hz and 1.3 % at 30 Hz (``r = 2``, 100 Hz) against 3.9 % and 8.4 % for the
-repeated real pole ``(ω_f/(s + ω_f))^r`` with the same asymptote ``ω_f^r/s^r`` (design §13.5).
+ω_l²)``: a true inverse would integrate the command twice), and ``F(s)`` the low-pass of the
+model's relative degree ``r`` (corner ``ω_f``) that makes ``Q`` proper: the repeated real
+pole ``(ω_f/(s + ω_f))^r`` (``"real_pole"``) or the Butterworth filter with the same asymptote
+``ω_f^r/s^r`` (``"butterworth"``). Its low-frequency group delay ``τ_F = a_1/a_0`` of its
+denominator (``r/ω_f``; Butterworth ``√2/ω_f`` for ``r = 2``) is added to the prediction
+horizon. What the prediction cannot undo is ``|F e^{iωτ_F} − 1|``: at 20 / 30 Hz (``r = 2``,
+100 Hz) 3.9 / 8.4 % for the real pole, 0.4 / 1.3 % for the Butterworth (design §13.5).
 ``Q`` is one state-space model discretised exactly for a piecewise-linear input (first-order
 hold) and stepped by :func:`filter_step` (numba, no allocation); :func:`forward_filter` is
 the model's rational part ``K R(s)`` the same way (the disturbance observer's prediction of
@@ -105,11 +106,12 @@ class InverseFilter(DiscreteFilter):
 
     @classmethod
     def design(cls, model, dt: float, lowpass: float = 100.0, highpass_floor: float = 0.3,
-               floor_damping: float = 0.3) -> InverseFilter:
+               floor_damping: float = 0.3, shape: str = "real_pole") -> InverseFilter:
         """From a fitted model (``gain``, ``poles``, ``zeros``, ``highpass`` lists of
         ``(f, ζ)``): ``lowpass`` the corner of ``F`` (Hz), ``highpass_floor`` the ratio
         ``ω_l/ω_h`` down to which each high-pass section is inverted (1 = not at all) and
-        ``floor_damping`` its ``ζ_l`` (the phase lead left at ``f`` is ``≈ 2ζ_l f_l / f``)."""
+        ``floor_damping`` its ``ζ_l`` (the phase lead left at ``f`` is ``≈ 2ζ_l f_l / f``),
+        ``shape`` that of ``F`` (module docstring)."""
         if not 0.0 < highpass_floor <= 1.0:
             raise ValueError(f"highpass_floor must be in (0, 1], got {highpass_floor}")
         num = np.array([1.0 / model.gain])
@@ -126,7 +128,13 @@ class InverseFilter(DiscreteFilter):
         wf = 2 * np.pi * lowpass
         tau = 0.0
         if order > 0:
-            lp = scipy.signal.butter(order, wf, analog=True, output="ba")[1]
+            if shape == "butterworth":
+                lp = scipy.signal.butter(order, wf, analog=True, output="ba")[1]
+            elif shape == "real_pole":
+                lp = np.poly(np.full(order, -wf))
+            else:
+                raise ValueError(f"inverse low-pass shape must be 'real_pole' or "
+                                 f"'butterworth', got {shape!r}")
             lp = lp / lp[-1]
             tau = float(lp[-2])
             den = np.polymul(den, lp)

@@ -183,7 +183,7 @@ def table_displacement(model, dt: float, command: np.ndarray) -> np.ndarray:
 
 
 def choose_floor(model, dt: float, excitation, platform: int, lowpass: float,
-                 stroke: float) -> tuple[float, float]:
+                 stroke: float, shape: str = "real_pole") -> tuple[float, float]:
     """``(floor, ζ_l)`` of the high-pass inversion: of :data:`FLOORS` × :data:`FLOOR_DAMPINGS`,
     the one whose composite (table high-pass × its partial inverse) is closest to 1 over
     1–10 Hz (largest complex error) among those that keep the table's displacement
@@ -202,7 +202,7 @@ def choose_floor(model, dt: float, excitation, platform: int, lowpass: float,
             err = float(np.abs(composite - 1.0).max())
             if err >= best_err:
                 continue
-            cmd = InverseFilter.design(model, dt, lowpass, floor, zeta).apply(record)
+            cmd = InverseFilter.design(model, dt, lowpass, floor, zeta, shape).apply(record)
             x = table_displacement(model, dt, cmd)
             if x.size == 0 or float(np.abs(x).max()) <= stroke:
                 best, best_err = (floor, zeta), err
@@ -224,9 +224,9 @@ class ModelCompensator(Compensator):
         floor, zeta = s.highpass_floor, s.floor_damping
         if floor is None:
             floor, zeta = choose_floor(tm, dt, context.excitation, context.platform,
-                                       s.lowpass, s.stroke)
-        self.inverse = InverseFilter.design(tm, dt, s.lowpass, floor, zeta)
-        plain = InverseFilter.design(tm, dt, s.lowpass, 1.0)
+                                       s.lowpass, s.stroke, s.lowpass_shape)
+        self.inverse = InverseFilter.design(tm, dt, s.lowpass, floor, zeta, s.lowpass_shape)
+        plain = InverseFilter.design(tm, dt, s.lowpass, 1.0, shape=s.lowpass_shape)
         self.highpass_floor = (floor, zeta)
         horizon = tm.delay + self.inverse.tau_filter
         soil, live, exc = context.soil, context.live, context.excitation
