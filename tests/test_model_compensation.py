@@ -77,35 +77,27 @@ def test_model_method_tracks_a_paper_record_within_one_percent():
     assert j_poly["J2"] > 3 * crit["J2"]
 
 
-def test_model_method_tracks_with_the_platform_criterion():
-    """The same test with the platform criterion's flexible platforms and the paper's
-    rocking equivalence κ φ̈: the stabilised coupling solves S1's model with the soil, so the
-    prediction extrapolates only what S1 does beyond it, and the table tracks within the
-    goal (measured J2 0.89 %; 5.06 % when the model of S1 was its rigid-body added mass;
-    1.10 % with the modal equivalence, design §13.4)."""
-    cfg = _config(**{"reduction.criterion": "platform",
-                     "test.rocking_equivalence": "base_shear"})
+@pytest.mark.parametrize(("overrides", "j2_max", "j5_max"), [
+    # the paper's κ φ̈: measured J2 0.89 % (5.06 % when the model of S1 was its rigid-body
+    # added mass), J5 1.62 % (the equivalence's own error, design §13.4)
+    ({"test.rocking_equivalence": "base_shear"}, 1.0, 2.0),
+    # the default modal K[φ̈] with the Butterworth inverse low-pass: the flexible platforms put
+    # 19 % / 9 % of the target's RMS in 15–25 / 25–40 Hz, where the real pole's
+    # |F e^{iωτ_F} − 1| is 4–8 % (J2 1.10 %), the Butterworth's 0.4–1.3 % (measured J2 0.39 %,
+    # J5 0.36 %, design §13.5.1)
+    ({"test.compensation.model.lowpass_shape": "butterworth"}, 0.6, 1.0),
+])
+def test_model_method_tracks_with_the_platform_criterion(overrides, j2_max, j5_max):
+    """The same test with the platform criterion's flexible platforms: the stabilised
+    coupling solves S1's model with the soil, so the prediction extrapolates only what S1
+    does beyond it, and the table tracks within the goal."""
+    cfg = _config(**{"reduction.criterion": "platform", **overrides})
     model = build(cfg)
     exc = excitation_for(model)
     crit = criteria(run_test(model, exc), simulate(model, exc))
-    assert crit["J2"] <= 1.0
+    assert crit["J2"] <= j2_max
     assert abs(crit["J1"]) < 0.1
-    assert crit["J4"] < 1.0
-
-
-def test_butterworth_inverse_tracks_the_platform_criterion_with_the_modal_equivalence():
-    """The same with the default modal equivalence K[φ̈] and the Butterworth inverse
-    low-pass: the flexible platforms put 19 % / 9 % of the target's RMS in 15–25 / 25–40 Hz,
-    where the real pole's |F e^{iωτ_F} − 1| is 4–8 % (J2 1.10 %), the Butterworth's
-    0.4–1.3 % (measured J2 0.39 %, design §13.5)."""
-    cfg = _config(**{"reduction.criterion": "platform",
-                     "test.compensation.model.lowpass_shape": "butterworth"})
-    model = build(cfg)
-    exc = excitation_for(model)
-    crit = criteria(run_test(model, exc), simulate(model, exc))
-    assert crit["J2"] <= 0.6
-    assert abs(crit["J1"]) < 0.1
-    assert crit["J4"] < 1.0 and crit["J5"] < 1.0
+    assert crit["J4"] < 1.0 and crit["J5"] < j5_max
 
 
 def test_model_method_needs_a_table_model():
