@@ -47,16 +47,20 @@ def _case(**overrides):
 
 
 @pytest.mark.parametrize("pga", [0.07, 0.3])
-@pytest.mark.parametrize(("coupling", "criterion"), [
-    ("paper", "participation"), ("stabilised", "participation"), ("stabilised", "platform")])
+@pytest.mark.parametrize(("coupling", "criterion", "lowpass"), [
+    ("paper", "participation", 0.0), ("stabilised", "participation", 0.0),
+    ("stabilised", "platform", 0.0), ("stabilised", "platform", 20.0)])
 def test_ideal_lab_reproduces_the_monolithic_simulation(pga: float, coupling: str,
-                                                        criterion: str):
+                                                        criterion: str, lowpass: float):
     """No delay, no dynamics, no noise, exact rocking: S1's three peaks within 1 % of the
     monolithic solution, elastic (0.07 g) and yielding (0.3 g: S1's ground storey passes
     F_y = 35.9 kN). The remaining difference is the one-step lag of the exchange (with the
-    platform criterion the paper coupling's S2 top acceleration is −1.03 %, design §13.4)."""
+    platform criterion the paper coupling's S2 top acceleration is −1.03 %, design §13.4).
+    A 20 Hz low-pass on the stabilised residual (design §13.5.3) keeps these bounds: in the
+    ideal lab the residual is the one-step lag and, at 0.3 g, the yielding."""
     model, exc, sim = _case(**{"ground_motion.pga_g": pga, "test.lab": "ideal",
-                               "test.coupling": coupling, "reduction.criterion": criterion})
+                               "test.coupling": coupling, "reduction.criterion": criterion,
+                               "test.residual_lowpass": lowpass})
     ts = run_test(model, exc)
     assert ts.attrs["stopped_because"] == "completed"
     result = compare(ts, sim)
@@ -138,6 +142,42 @@ def test_stabilised_is_stable_with_a_specimen_unlike_its_model(criterion: str):
         specimen = dataclasses.replace(s1, stiffness_matrix=scale * s1.stiffness_matrix)
         assert spectral_radius(model, "stabilised", model.dt, "S1",
                                specimen=specimen) < 1.0, scale
+
+
+def test_residual_lowpass_is_the_butterworth_and_enters_the_stability_analysis():
+    """The low-pass on the stabilised coupling's residual (design §13.5.3): a 2nd-order
+    Butterworth, |H| = 1 at 0 Hz and 1/√2 at the corner (bilinear transform prewarped at
+    the corner: closed form), refused at or above Nyquist. The linearised loop carries its
+    states: the heavy and stiff system with the specimen 25 % stiffer than its model has
+    radius 1.017 without it and 0.99954 with a 20 Hz low-pass (the mismatch's residual, at
+    the rigid buildings' high frequencies, no longer reaches the soil); the paper system's
+    radius stays the soil's own 0.99971 (to 1e-5) with a specimen 0.8× / 1.25× / 0.01× K1."""
+    from scipy import signal
+
+    from rtdst.realtime.partitioned import residual_filter
+
+    dt = 1.0 / 1024
+    sos = residual_filter(20.0, dt)
+    _, h = signal.sosfreqz(sos, worN=[0.0, 20.0], fs=1.0 / dt)
+    np.testing.assert_allclose(np.abs(h), [1.0, 2 ** -0.5], rtol=1e-12)
+    np.testing.assert_array_equal(residual_filter(0.0, dt), [[1.0, 0, 0, 1.0, 0, 0]])
+    with pytest.raises(ValueError, match=r"residual_lowpass = 600 Hz.*Nyquist"):
+        residual_filter(600.0, dt)
+    model = build(_heavy_stiff_buildings("platform"))
+    s1 = model.building("S1")
+    stiffer = dataclasses.replace(s1, stiffness_matrix=1.25 * s1.stiffness_matrix)
+    bare = spectral_radius(model, "stabilised", model.dt, "S1", exact_rocking=True,
+                           specimen=stiffer)
+    filtered = spectral_radius(model, "stabilised", model.dt, "S1", exact_rocking=True,
+                               specimen=stiffer, residual_lowpass=20.0)
+    assert bare > 1.01 and filtered < 1.0, (bare, filtered)
+    model = build(with_overrides(paper_config(), {**SMALL, "reduction.criterion": "platform"}))
+    for scale in (0.8, 1.25, 0.01):
+        specimen = dataclasses.replace(s1 := model.building("S1"),
+                                       stiffness_matrix=scale * s1.stiffness_matrix)
+        rho = spectral_radius(model, "stabilised", model.dt, "S1", specimen=specimen,
+                              residual_lowpass=20.0)
+        assert rho < 0.99973, (scale, rho)
 
 
 def test_the_record_under_s1_loads_its_model_with_or_without_a_shared_group():

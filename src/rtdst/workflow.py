@@ -92,7 +92,8 @@ def run_test(model: SystemModel, motion: Record | Excitation | None = None, *,
     test = PartitionedTest(model, exc, lab, coupling=tc.coupling, compensation=compensation,
                            table_model=getattr(tc, "table_model", None),
                            limits=table_limits(cfg), force=tc.force,
-                           rocking=(tc.rocking_equivalence, tc.rocking_damping_floor))
+                           rocking=(tc.rocking_equivalence, tc.rocking_damping_floor),
+                           residual_lowpass=tc.residual_lowpass)
     step = test.step
     if progress is not None and not realtime:
         every = max(1, test.n_steps // 50)

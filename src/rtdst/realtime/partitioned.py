@@ -41,6 +41,7 @@ import numpy as np
 from numba import njit, typeof
 from numba.core import types
 from numba.experimental import structref
+from scipy import signal
 
 from rtdst.branch.model import SystemModel
 from rtdst.config.schema import Compensation
@@ -124,10 +125,12 @@ def soil_loads(model: SystemModel, excitation: Excitation, coupling: Coupling,
 # --------------------------------------------------------------------------- stability
 def spectral_radius(model: SystemModel, coupling: Coupling, dt: float,
                     physical: str | None = None, exact_rocking: bool = False,
-                    specimen: ShearBuilding | None = None) -> float:
+                    specimen: ShearBuilding | None = None,
+                    residual_lowpass: float = 0.0) -> float:
     """Spectral radius of the linearised partitioned step (elastic buildings, ideal lab).
 
     The loop state ``[x_soil, u_{k−1}, (ü_c, φ̈_c)_{k−1}, (q, q̇, q̈)_j, (q, q̇, q̈)_model]``
+    (and, with ``residual_lowpass``, the residual filter's states per floor, design §13.5.3)
     maps linearly onto itself over one step with no ground motion; its largest eigenvalue
     modulus decides stability (> 1: the test diverges). ``specimen`` is the physical
     building as it is (linear; default: as configured) where it differs from the model the
@@ -152,8 +155,11 @@ def spectral_radius(model: SystemModel, coupling: Coupling, dt: float,
     implicit = coupling == "stabilised"
     nominal = model.building(physical) if implicit and physical else None
     nominal_map = step_map(nominal) if nominal is not None else None
+    # the residual's low-pass as a discrete state space x ← A x + B r, out C x + D r
+    fa, fb, fc, fd = signal.zpk2ss(*signal.sos2zpk(residual_filter(residual_lowpass, dt)))
+    nf = fa.shape[0] if nominal is not None and residual_lowpass > 0.0 else 0
     sizes = [ns2, n_in, 2 * npl] + [3 * b.n for b in model.buildings] + (
-        [3 * nominal.n] if nominal is not None else [])
+        [3 * nominal.n, nf * nominal.n] if nominal is not None else [])
     offs = np.concatenate([[0], np.cumsum(sizes)])
     dim = int(offs[-1])
 
@@ -175,9 +181,13 @@ def spectral_radius(model: SystemModel, coupling: Coupling, dt: float,
             acc = base + z[2 * b.n:]
             if implicit and is_phys:  # less the model's response to the same base
                 m_map, m_load = nominal_map
-                zm = m_map @ s[offs[-2]:offs[-1]] + m_load @ base
-                out[offs[-2]:offs[-1]] = zm
+                zm = m_map @ s[offs[-3]:offs[-2]] + m_load @ base
+                out[offs[-3]:offs[-2]] = zm
                 acc = acc - base - zm[2 * b.n:]
+                if nf:  # the residual's low-pass
+                    xf = s[offs[-2]:offs[-1]].reshape(nf, b.n)
+                    out[offs[-2]:offs[-1]] = (fa @ xf + fb @ acc[None, :]).ravel()
+                    acc = (fc @ xf).ravel() + fd[0, 0] * acc
             elif is_phys and not exact_rocking:
                 acc = acc + (b.heights - b.kappa) * seen[p, 1]
             u[kgrp + 2 * p] += b.masses @ acc
@@ -210,6 +220,19 @@ def spectral_radius(model: SystemModel, coupling: Coupling, dt: float,
     return float(np.abs(np.linalg.eigvals(g)).max())
 
 
+def residual_filter(corner: float, dt: float) -> np.ndarray:
+    """Second-order sections of the low-pass on the ``stabilised`` coupling's residual
+    (measured less model floor accelerations, design §13.5.3): a 2nd-order Butterworth at
+    ``corner`` Hz, unit gain at 0 Hz; one pass-through section for ``corner = 0``."""
+    if corner <= 0.0:
+        return np.array([[1.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
+    nyquist = 0.5 / dt
+    if corner >= nyquist:
+        raise ValueError(f"test.residual_lowpass = {corner:g} Hz must lie below the loop's "
+                         f"Nyquist frequency {nyquist:g} Hz")
+    return np.ascontiguousarray(signal.butter(2, corner, fs=1.0 / dt, output="sos"))
+
+
 class LoopLive(NamedTuple):
     """The loop's live arrays: soil ``state``, soil input of the last and this step
     (``u_prev``, ``u_now``), soil output ``y``, each platform's last ``(ü_c, φ̈_c)`` (``lag``),
@@ -235,12 +258,16 @@ class PhysicalModel(NamedTuple):
     """The ``stabilised`` coupling's linear model of the physical building under the base
     motion commanded to the specimen (design §2.5): one Newmark step ``z ← step z + load ·
     base`` of ``z = [q, q̇, q̈]`` (:func:`rtdst.solvers.newmark.linear_step_map`, the
-    specimen's own integrator), and ``work`` scratch."""
+    specimen's own integrator), ``work`` scratch, and the low-pass on the measured-less-model
+    residual (``sos`` sections, ``zf`` per-floor state ``n × sections × 2``; one pass-through
+    section when off, design §13.5.3)."""
 
     step: np.ndarray
     load: np.ndarray
     z: np.ndarray
     work: np.ndarray
+    sos: np.ndarray
+    zf: np.ndarray
 
 
 class CoupledScratch(NamedTuple):
@@ -443,7 +470,7 @@ def _physical_building(k, meas, par, ug, g, live, phys_m, phys_h, spec, row, col
     measured floor accelerations, corrected for the rocking equivalence (design §2.7): the
     table carried ``r = K[φ̈]`` (``live.cmd[3]``) where floor i should feel ``h_i φ̈``;
     ``stabilised``: the measured less its model's under the same commanded base (the model,
-    solved with the soil, carries the rocking itself)."""
+    solved with the soil, carries the rocking itself), low-passed (design §13.5.3)."""
     u_now, lag, rock = live.u_now, live.lag, live.cmd[3]
     n_p = phys_m.size
     kgrp = g.shape[1]
@@ -463,7 +490,7 @@ def _physical_building(k, meas, par, ug, g, live, phys_m, phys_h, spec, row, col
         row[col + n_p + i] = a
         row[col + 2 * n_p + i] = meas[n_p + 3 + i]
         if stab:
-            a = meas[i] - spec.work[i]
+            a = rocking_step(spec.sos, spec.zf[i], meas[i] - spec.work[i])
         u_now[kgrp + 2 * pp] += phys_m[i] * a
         u_now[kgrp + 2 * pp + 1] += phys_m[i] * phys_h[i] * a
 
@@ -677,7 +704,8 @@ class PartitionedTest:
                  coupling: Coupling = "stabilised", compensation: Compensation | None = None,
                  table_model: object | None = None, limits: TableLimits | None = None,
                  force: bool = False,
-                 rocking: tuple[Equivalence, float] = ("modal", 0.05)) -> None:
+                 rocking: tuple[Equivalence, float] = ("modal", 0.05),
+                 residual_lowpass: float = 0.0) -> None:
         self.physical = _physical_of(model)
         self.model, self.excitation, self.lab, self.coupling = model, excitation, lab, coupling
         self.numerical = [b for b in model.buildings if b.role != "physical"]
@@ -685,6 +713,8 @@ class PartitionedTest:
         if not np.isclose(dt, model.dt, rtol=1e-9):
             raise ValueError(f"excitation step {dt:g} s differs from the model's {model.dt:g} s")
         self.dt = dt
+        #: corner (Hz) of the low-pass on the stabilised coupling's residual, 0 = off
+        self.residual_lowpass = float(residual_lowpass)
         self.exact_rocking = bool(lab.applies_rocking)
         #: the table's stand-in for the rocking (design §2.7); a lab that applies the rocking
         #: loads the floors by ``m_i (h_i − κ) φ̈`` over the paper's ``κ φ̈`` on the table
@@ -727,7 +757,7 @@ class PartitionedTest:
     def _check_stability(self, force: bool) -> None:
         """The spectral radius of the coupled step; refuse a divergent loop unless forced."""
         self.radius = spectral_radius(self.model, self.coupling, self.dt, self.physical.name,
-                                      self.exact_rocking)
+                                      self.exact_rocking, residual_lowpass=self.residual_lowpass)
         if self.radius > 1.0 + 1e-9 and not force:
             raise LoopUnstable(
                 f"the coupled step is unstable with coupling {self.coupling!r}: spectral "
@@ -764,8 +794,10 @@ class PartitionedTest:
         phys = self.physical
         step, load = newmark.linear_step_map(np.diag(phys.masses), phys.damping_matrix,
                                              phys.stiffness_matrix, coef)[:2]
+        sos = residual_filter(self.residual_lowpass, self.dt)
         spec = PhysicalModel(np.ascontiguousarray(step), np.ascontiguousarray(load),
-                             np.zeros(3 * phys.n), np.zeros(4 * phys.n))
+                             np.zeros(3 * phys.n), np.zeros(4 * phys.n), sos,
+                             np.zeros((phys.n, sos.shape[0], 2)))
         self._live = live
         return (self.par, coef, np.ascontiguousarray(self.excitation.platform), self.loads,
                 ss.arrays, live, np.array(phys.masses, float), np.array(phys.heights, float),
