@@ -14,6 +14,18 @@ import numpy as np
 from numba import njit
 
 
+@njit(cache=True, nogil=True, inline="always")
+def epp_plastic_drift(drift: float, k1: float, fy: float, plastic: float) -> float:
+    """The EPP branch's plastic drift after the exact return mapping at ``drift`` from the
+    committed ``plastic`` (its force is ``(1 − α) k1 (drift − result)``)."""
+    trial = k1 * (drift - plastic)  # EPP force / (1 − α), elastic trial
+    if trial > fy:
+        return drift - fy / k1
+    if trial < -fy:
+        return drift + fy / k1
+    return plastic
+
+
 @njit(cache=True, nogil=True)
 def bilinear_storeys(drift: np.ndarray, k1: np.ndarray, fy: np.ndarray, alpha: float,
                      plastic: np.ndarray, shear_out: np.ndarray, tangent_out: np.ndarray,
@@ -26,19 +38,11 @@ def bilinear_storeys(drift: np.ndarray, k1: np.ndarray, fy: np.ndarray, alpha: f
     """
     for i in range(drift.size):
         d = drift[i]
-        trial = k1[i] * (d - plastic[i])  # EPP force / (1 − α), elastic trial
-        if trial > fy[i]:
-            p = d - fy[i] / k1[i]
-            kt = alpha * k1[i]
-        elif trial < -fy[i]:
-            p = d + fy[i] / k1[i]
-            kt = alpha * k1[i]
-        else:
-            p = plastic[i]
-            kt = k1[i]
+        trial = k1[i] * (d - plastic[i])
+        p = epp_plastic_drift(d, k1[i], fy[i], plastic[i])
         plastic_out[i] = p
         shear_out[i] = alpha * k1[i] * d + (1.0 - alpha) * k1[i] * (d - p)
-        tangent_out[i] = kt
+        tangent_out[i] = alpha * k1[i] if trial > fy[i] or trial < -fy[i] else k1[i]
 
 
 @njit(cache=True, nogil=True)

@@ -41,6 +41,7 @@ from numba import njit
 
 from rtdst.solvers import newmark
 from rtdst.solvers.discrete import discretize
+from rtdst.substructures.hysteresis import epp_plastic_drift
 
 TOLERANCE = 1e-10
 """Relative change of the residual at which the shadow's step has converged."""
@@ -177,19 +178,6 @@ class InteractionFeedForward:
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _plastic_drift(drift: float, k1: float, fy: float, plastic: float) -> float:
-    """The bilinear storey's plastic drift after its return mapping at ``drift`` (the
-    elastic–perfectly-plastic branch of :func:`rtdst.substructures.hysteresis.bilinear_storeys`:
-    its residual ``V − k₁ Δ`` is ``−(1 − α) k₁`` times it)."""
-    trial = k1 * (drift - plastic)
-    if trial > fy:
-        return drift - fy / k1
-    if trial < -fy:
-        return drift + fy / k1
-    return plastic
-
-
-@njit(cache=True, nogil=True, inline="always")
 def _shadow_step(arr, sh, a_table: float, first: bool) -> float:
     """The shadow ``sh`` one step under the table's ``a_table`` and ``G_r`` with it; returns
     ``δ_r``. The step's equation ``M a' + C v' + K₁ u' + T r(u') = −M 1 a_t'`` is solved by
@@ -229,7 +217,7 @@ def _shadow_step(arr, sh, a_table: float, first: bool) -> float:
         scale = 0.0
         for i in range(n):
             drift = z[i] - (z[i - 1] if i > 0 else 0.0)
-            new = -(1.0 - alpha) * k1[i] * _plastic_drift(drift, k1[i], fy[i], plastic[i])
+            new = -(1.0 - alpha) * k1[i] * epp_plastic_drift(drift, k1[i], fy[i], plastic[i])
             change = max(change, abs(new - rt[i]))
             scale = max(scale, abs(k1[i] * drift), abs(new))
             rt[i] = new
@@ -243,7 +231,7 @@ def _shadow_step(arr, sh, a_table: float, first: bool) -> float:
             acc[i] = z[2 * n + i]
         for i in range(n):  # the storeys' plastic drifts committed
             drift = z[i] - (z[i - 1] if i > 0 else 0.0)
-            plastic[i] = _plastic_drift(drift, k1[i], fy[i], plastic[i])
+            plastic[i] = epp_plastic_drift(drift, k1[i], fy[i], plastic[i])
     for i in range(ns):  # G_r over the step, r linear in between (FOH)
         s = 0.0
         for j in range(ns):
