@@ -340,7 +340,11 @@ class ModelCompensation(_Section):
     observes through a low-pass at ``disturbance_lowpass`` Hz (higher follows faster and is
     less robust to a table that is not the identified one). ``interaction`` feeds forward a
     yielding specimen's pull on the table (design §12.6; needs
-    ``[test.table_model.force_path]``).
+    ``[test.table_model.force_path]``). ``servo_adaptation`` re-tunes the model's servo pair
+    on line (design §12.9; with ``adaptive_delay``): a second-order correction of the
+    inverse fitted to the achieved acceleration above ``servo_band`` Hz with forgetting time
+    ``servo_window`` s, integrated over ``servo_time`` s, its coefficients within
+    ``±servo_limit`` and leaking toward the identified model at ``servo_leak`` per s.
     """
 
     lowpass: Annotated[float, Field(gt=0.0, le=1000.0)] = 100.0
@@ -352,9 +356,15 @@ class ModelCompensation(_Section):
     history: Annotated[float, Field(gt=0.0, le=0.5)] = 0.024
     gain_limits: tuple[Scale, Scale] = (0.8, 1.25)
     gain_time: Annotated[float, Field(gt=0.0, le=1e3)] = 2.0
-    disturbance_ratio: Annotated[float, Field(ge=0.0, le=1e6)] = 0.01
+    disturbance_ratio: Annotated[float, Field(ge=0.0, le=1e6)] = 0.03
     disturbance_lowpass: Frequency = 10.0
     interaction: bool = True
+    servo_adaptation: bool = True
+    servo_window: Annotated[float, Field(gt=0.0, le=100.0)] = 0.5
+    servo_time: Annotated[float, Field(gt=0.0, le=1e3)] = 0.5
+    servo_limit: Annotated[float, Field(gt=0.0, le=10.0)] = 2.0
+    servo_leak: Annotated[float, Field(ge=0.0, le=10.0)] = 0.02
+    servo_band: Frequency = 3.0
 
 
 class TableForcePath(_Section):

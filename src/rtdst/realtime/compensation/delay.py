@@ -27,6 +27,9 @@ from numba import njit
 # state vector layout of the estimator (float64):
 _TAU, GAIN_SLOT, _COUNT, _HEAD, _NUPD, _EXC = 0, 1, 2, 3, 4, 5
 _NSTATE = 8
+COUNT_SLOT, HEAD_SLOT, EXC_SLOT = _COUNT, _HEAD, _EXC
+"""Slots another estimator may read (:mod:`~rtdst.realtime.compensation.servo`): pairs
+recorded, the rings' head, the window's mean ``ċ²`` (the excitation gate)."""
 
 
 @njit(cache=True, nogil=True)

@@ -58,6 +58,12 @@ from rtdst.realtime.compensation.interaction import (
     interaction_step,
 )
 from rtdst.realtime.compensation.polynomial import extrapolate_eval, polynomial_fit_matrix
+from rtdst.realtime.compensation.servo import (
+    CORR,
+    ServoAdaptation,
+    servo_correct,
+    servo_update,
+)
 from rtdst.realtime.inverse import InverseFilter, filter_step
 from rtdst.realtime.rocking import rocking_step
 
@@ -83,7 +89,7 @@ def make_model_kernel(soil_step):
     def model_kernel(k, desired, achieved, sent, arrays):
         (diag, par, ug, g, soil_arrays, state, u_now, lag, scratch, ua, ub, y, fit, hist,
          iphi, ig0, ig1, ic, idv, ist, gphi, gg0, gg1, gc, gdv, gst, est_par, est_state, cbuf,
-         abuf, obs, ost, cmd, rsos, rstate, rscratch, csi) = arrays
+         abuf, obs, ost, cmd, rsos, rstate, rscratch, csi, servo) = arrays
         dt = par[_DT]
         p = int(par[_PLAT])
         kgrp = int(par[_KGRP])
@@ -107,6 +113,8 @@ def make_model_kernel(soil_step):
             # constant gain_time) so that its wobble does not multiply into the command
             target = min(max(est_state[GAIN_SLOT], par[_GMIN]), par[_GMAX])
             diag[_D_GAIN] += par[_GRATE] * (target - diag[_D_GAIN])
+            # and the servo's second-order mismatch behind the same input (design §12.9)
+            servo_update(servo, est_par, est_state, cbuf, achieved, diag[_D_DELAY])
         # the target at t_{k+1} + h: soil advanced from its state by its own model, record
         # ahead as it is, the buildings' inputs extrapolated
         ahead = 1.0 + diag[_D_DELAY] / dt
@@ -160,11 +168,15 @@ def make_model_kernel(soil_step):
             # the observer's model runs with the outer loop's delay and gain, so it sees only
             # what neither explains (else it would undo the outer loop's correction), and
             # without the pull the feed-forward accounts for
-            observer_step(obs, sent, achieved - pull_now, (diag[_D_DELAY] - par[_TAUF]) / dt,
-                          diag[_D_GAIN], k == 0)
+            # the command sent less its servo correction: the identified model on it is the
+            # re-tuned table's response to the command (design §12.9)
+            observer_step(obs, sent - servo[1][CORR], achieved - pull_now,
+                          (diag[_D_DELAY] - par[_TAUF]) / dt, diag[_D_GAIN], k == 0)
             correction += observer_predict(obs, ahead)
         if par[_OBS] != 0.0 or par[_CSI] != 0.0:
             command -= filter_step(gphi, gg0, gg1, gc, gdv, ost, correction, k == 0)
+        # the servo re-tuned on the whole input of the inverse (design §12.9)
+        command += servo_correct(servo, diag[_D_INPUT] - correction, k == 0)
         return command
 
     return model_kernel
@@ -261,6 +273,13 @@ class ModelCompensator(Compensator):
         par[_CSI] = float(self.interaction is not None)
         csi = (self.interaction.new_arrays() if self.interaction is not None
                else InteractionFeedForward.idle_arrays(dt))
+        ring = est.cbuf.size // 2
+        self.servo = ServoAdaptation.design(
+            tm, dt, s.lowpass, s.lowpass_shape, window=s.servo_window, time=s.servo_time,
+            limit=s.servo_limit, leak=s.servo_leak, band=s.servo_band) \
+            if s.servo_adaptation and context.settings.adaptive_delay else None
+        servo = (self.servo.new_arrays(ring) if self.servo is not None
+                 else ServoAdaptation.idle_arrays(dt, ring))
         self.arrays = (diag, par, np.ascontiguousarray(exc.platform),
                        np.ascontiguousarray(exc.soil), soil.arrays, live["state"],
                        live["u_now"], live["lag"], soil.new_state(), np.zeros(soil.n_in),
@@ -271,7 +290,7 @@ class ModelCompensator(Compensator):
                        q.d, q.new_state(), plain.phi, plain.g0, plain.g1, plain.c, plain.d,
                        plain.new_state(), est.par, est.state, est.cbuf, est.abuf, obs,
                        plain.new_state(), live["cmd"], context.rocking.sos,
-                       live["rock_state"], context.rocking.new_state(), csi)
+                       live["rock_state"], context.rocking.new_state(), csi, servo)
         self.kernel = make_model_kernel(soil.kernels.step)
 
 
