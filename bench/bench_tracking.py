@@ -5,6 +5,7 @@ the robustness of the default compensation to a table that is not the one identi
                                              [--grid-duration 12] [--baseline]
                                              [--rocking base_shear]
                                              [--grid-record elcentro --grid-pga 0.07]
+                                             [--grid-all]
                                              [--set reduction.criterion=platform ...]
 
 1. **Cases** — each of the paper's seven load cases (paper §4.1) on the built-in system with
@@ -21,7 +22,8 @@ the robustness of the default compensation to a table that is not the one identi
 2. **Robustness** — El Centro 0.07 g (``--grid-record``, ``--grid-pga``), first
    ``--grid-duration`` s: the virtual lab's servo frequency, servo damping and pure delay
    each at 0.7, 1 and 1.3 times the values the default table model was identified on (the
-   whole 3 × 3 × 3 grid), compensation unchanged.
+   whole 3 × 3 × 3 grid), compensation unchanged. ``--grid-all``: the grid on every one of
+   the seven cases instead (``--grid-duration`` s of each; 0 = the whole record).
 
 ``--set key=value`` (repeatable, dotted keys, TOML values) changes the configuration of every
 case and of the grid, as on ``rtdst paper``.
@@ -158,9 +160,9 @@ def run_cases(method: str | None, rocking: str | None = None,
 
 def run_grid(duration: float, record: str = "elcentro", pga: float = 0.07,
              extra: dict | None = None) -> list[dict]:
+    span = {"ground_motion.duration": duration} if duration > 0 else {}
     base = with_overrides(paper_config(), {**(extra or {}), "ground_motion.record": record,
-                                           "ground_motion.pga_g": pga,
-                                           "ground_motion.duration": duration})
+                                           "ground_motion.pga_g": pga, **span})
     model = build(base)
     exc = excitation_for(model)
     sim = simulate(model, exc)
@@ -197,6 +199,8 @@ def main() -> None:
                         help="record of the robustness grid (a paper record)")
     parser.add_argument("--grid-pga", type=float, default=0.07,
                         help="its peak ground acceleration, g")
+    parser.add_argument("--grid-all", action="store_true",
+                        help="run the grid on all seven paper cases")
     parser.add_argument("--baseline", action="store_true",
                         help="also run the cases with the polynomial method")
     parser.add_argument("--rocking", default=None,
@@ -219,29 +223,42 @@ def main() -> None:
     if args.rocking:
         print(f"the same with rocking_equivalence = {args.rocking!r}:")
         other = run_cases(None, args.rocking, extra)
-    print(f"robustness grid ({args.grid_record} {args.grid_pga:g} g, "
-          f"{args.grid_duration:g} s):")
-    grid = run_grid(args.grid_duration, args.grid_record, args.grid_pga, extra)
+    grid_cases = PAPER_PROGRAMME if args.grid_all else [(args.grid_record, args.grid_pga)]
+    grids = []
+    for record, pga in grid_cases:
+        print(f"robustness grid ({record} {pga:g} g, "
+              f"{args.grid_duration:g} s{' = whole record' if args.grid_duration <= 0 else ''}):")
+        points = run_grid(args.grid_duration, record, pga, extra)
+        grids.append({"record": record, "pga_g": pga, "duration_s": args.grid_duration,
+                      "all_stable": all(r["stable"] for r in points),
+                      "worst_s1_nrms_pct": max(r["s1_nrms_pct"] for r in points),
+                      "points_meeting_target": sum(r["met"] for r in points),
+                      "points": points})
+        print(f"  {record} {pga:g} g: all stable {grids[-1]['all_stable']}, worst S1 NRMS "
+              f"{grids[-1]['worst_s1_nrms_pct']:.2f} %, "
+              f"{grids[-1]['points_meeting_target']}/27 within "
+              f"{TARGETS['grid_s1_nrms_pct']:g} %", flush=True)
+    grid = [r for g in grids for r in g["points"]]
     summary = {
         "cases_meeting_every_target": [c["case"] for c in cases if all(c["met"].values())],
         "targets_met_by_case": {c["case"]: c["met"] for c in cases},
         "grid_all_stable": all(r["stable"] for r in grid),
         "grid_worst_s1_nrms_pct": max(r["s1_nrms_pct"] for r in grid),
         "grid_points_meeting_target": sum(r["met"] for r in grid),
+        "grid_points": len(grid),
     }
     print(f"cases meeting every target: {summary['cases_meeting_every_target'] or 'none'}; "
           f"grid: all stable {summary['grid_all_stable']}, worst S1 NRMS "
           f"{summary['grid_worst_s1_nrms_pct']:.2f} %, "
-          f"{summary['grid_points_meeting_target']}/27 within "
+          f"{summary['grid_points_meeting_target']}/{len(grid)} within "
           f"{TARGETS['grid_s1_nrms_pct']:g} %")
     report = {
         "benchmark": "tracking of the paper's seven cases (default settings, real time off) "
                      "and robustness grid of the default compensation",
         "targets": TARGETS, "summary": summary, "cases": cases, "baseline": baseline,
         "overrides": extra, "other_rocking": other,
-        "grid": {"record": args.grid_record, "pga_g": args.grid_pga,
-                 "duration_s": args.grid_duration,
-                 "points": grid},
+        "grid": grids[0] if len(grids) == 1 else None,
+        "grids": grids if len(grids) > 1 else None,
         "wall_s": time.perf_counter() - t0, "machine": machine(),
     }
     write_json(report, args.json)

@@ -23,6 +23,9 @@ with the command would multiply into a mean, i.e. a drift of its stroke). The ga
 on the command of an inverse that leaves the table's high-pass alone, ``c = Q q + (1/A − 1)
 Q₁ q``: on the full inverse's boosted lowest frequencies a varying gain would drift the
 table's displacement, which the table limits check.
+A servo off its identified frequency or damping leaves a second-order mismatch that the gain
+and delay do not see; :mod:`~rtdst.realtime.compensation.servo` re-tunes the model's servo
+pair on line, as a correction of the command through fixed filters (design §12.9).
 
 What the model and the outer loop still miss — a yielding specimen's force, design §12.6 —
 is predicted over the same horizon and ``Q₁`` of the prediction taken off the command: the

@@ -22,8 +22,10 @@ coefficients ``β`` move slowly, so the per-step cost is four small filter steps
 
 — regressors computed from the command, not from the measured (noisy) acceleration, so the
 sensors' noise is in the residual only and does not bias the fit (an output-error form).
-The residual is regressed on ``φ`` with exponential forgetting over ``window`` s (recursive
-sums, one sample a step: O(1)), ``θ = (S + ρ diag S)⁻¹ r`` (Levenberg–Marquardt ``ρ``), and
+Both pass a 2nd-order high-pass at ``band`` Hz (the servo's mismatch lives above it; a
+yielding specimen's excursions and the fit's low-frequency errors below), and the residual
+is regressed on ``φ`` with exponential forgetting over ``window`` s (recursive sums, one
+sample a step: O(1)), ``θ = (S + ρ diag S)⁻¹ r`` (Levenberg–Marquardt ``ρ``), and
 ``β ← β − (dt/time) θ``: an integrator that stops where the residual is orthogonal to the
 regressors. It is bounded: ``|β_i| ≤ limit``, it holds while the window lacks excitation
 (the delay estimator's jerk² gate) or ``S`` is ill-conditioned, and it leaks toward the
@@ -86,7 +88,8 @@ class ServoAdaptation:
         """For the table ``model`` at step ``dt``: the inverse's low-pass ``lowpass``,
         ``shape`` (as :class:`~rtdst.realtime.inverse.InverseFilter`); the estimator's
         forgetting ``window`` (s), integration ``time`` (s), bound ``limit`` on ``|β_i|``,
-        ``leak`` (1/s) and Levenberg–Marquardt ``ridge``."""
+        ``leak`` (1/s), the fit's high-pass ``band`` (Hz) and Levenberg–Marquardt
+        ``ridge``."""
         if not model.poles:
             raise ValueError("test.compensation.model.servo_adaptation needs a servo pole "
                              "pair in [test.table_model] poles (the first section)")
@@ -119,8 +122,9 @@ class ServoAdaptation:
         return cls(w, z, tuple(command), tuple(regressor), prefilter, par)
 
     def new_arrays(self, ring: int) -> tuple:
-        """``(par, state, φ₁ ring, φ₂ ring, the four filters' matrices and states)`` at rest;
-        the rings mirrored, ``ring`` long each half (as the delay estimator's)."""
+        """``(par, state, φ₁ ring, φ₂ ring, the four filters' matrices and states, the
+        high-pass's matrices and its three states)`` at rest; the rings mirrored, ``ring``
+        long each half (as the delay estimator's)."""
         arrays = [self.par.copy(), np.zeros(_NSTATE), np.zeros(2 * ring), np.zeros(2 * ring)]
         for f in (*self.command, *self.regressor):
             arrays += [f.phi, f.g0, f.g1, f.c, f.d, f.new_state()]
