@@ -59,13 +59,18 @@ def lab_response(cfg, building, freq: np.ndarray) -> np.ndarray:
     return out
 
 
+def paper_table():
+    """The paper configuration (1 s of record), its physical building S1 and the table model
+    the compensation was identified on."""
+    base = with_overrides(paper_config(), {"ground_motion.duration": 1.0})
+    return base, build(base).building("S1"), base.test.table_model
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
     args = parser.parse_args()
-    base = with_overrides(paper_config(), {"ground_motion.duration": 1.0})
-    s1 = build(base).building("S1")
-    tm = base.test.table_model
+    base, s1, tm = paper_table()
     freq = np.geomspace(0.1, 60.0, 600)
     s = 2j * np.pi * freq
     fp = tm.force_path

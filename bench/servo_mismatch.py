@@ -26,11 +26,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _common import machine, write_json
-from loop_gain_interaction import lab_response
-from rtdst.config import paper_config, with_overrides
+from loop_gain_interaction import lab_response, paper_table
+from rtdst.config import with_overrides
 from rtdst.realtime.compensation.servo import servo_polynomial
 from rtdst.realtime.inverse import InverseFilter, forward_filter
-from rtdst.workflow import build
 
 FORMS = {
     "gain_delay": lambda s, d: [np.ones_like(s)],
@@ -61,9 +60,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
     args = parser.parse_args()
-    base = with_overrides(paper_config(), {"ground_motion.duration": 1.0})
-    s1 = build(base).building("S1")
-    tm = base.test.table_model
+    base, s1, tm = paper_table()
     dt = 1.0 / base.analysis.rate_hz
     freq = np.linspace(0.3, 20.0, 400)
     s = 2j * np.pi * freq
