@@ -102,3 +102,38 @@ def test_recovers_a_servo_thirty_percent_slow():
     exact_off = _j2(20.0, False)[1]
     exact_on = _j2(20.0, True)[1]
     assert exact_on <= 1.1 * exact_off
+
+
+def test_filters_are_the_servo_polynomial_forms():
+    """``G_i = (s/ω_m)^i Q₁/D`` and ``φ_i = (s/ω_m)^i/D`` with ``D = 1 + 2ζ s/ω + s²/ω²`` of
+    the model's servo (20 Hz, ζ 0.7) and ``Q₁`` the inverse that leaves the high-pass alone,
+    from their closed forms (1e-12); so that ``c = Q[u] + β₁G₁[u] + β₂G₂[u]`` is the inverse
+    of a servo ``D + β₁ s/ω + β₂ s²/ω²`` exactly: checked at β = (0.6, 1.04), the 14 Hz,
+    ζ 0.7 servo written in the 20 Hz one's terms."""
+    from rtdst.realtime.inverse import InverseFilter
+
+    servo = ServoAdaptation.design(MODEL, DT, 100.0, "real_pole", window=0.5, time=0.5,
+                                   limit=2.0, leak=0.0, band=3.0)
+    f = np.array([0.5, 3.0, 12.0, 40.0])
+    s = 2j * np.pi * f
+    w = 2 * np.pi * 20.0
+    d = 1.0 + 1.4 * s / w + (s / w) ** 2
+    q1 = InverseFilter.design(MODEL, DT, 100.0, 1.0).response(f)
+    for i in (1, 2):
+        np.testing.assert_allclose(servo.command[i - 1].response(f), (s / w) ** i * q1 / d,
+                                   rtol=1e-12)
+        np.testing.assert_allclose(servo.regressor[i - 1].response(f), (s / w) ** i / d,
+                                   rtol=1e-12)
+    wl = 2 * np.pi * 14.0
+    beta = (1.4 * w / wl - 1.4, (w / wl) ** 2 - 1.0)
+    corrected = (q1 + beta[0] * servo.command[0].response(f)
+                 + beta[1] * servo.command[1].response(f))
+    q_exact = InverseFilter.design(TableModelConfig(delay=0.010, poles=[[14.0, 0.7]]), DT,
+                                   100.0, 1.0).response(f)
+    np.testing.assert_allclose(corrected, q_exact, rtol=1e-10)
+
+
+def test_a_model_without_a_servo_pair_is_refused():
+    with pytest.raises(ValueError, match="servo pole"):
+        ServoAdaptation.design(TableModelConfig(delay=0.01), DT, 100.0, "real_pole",
+                               window=0.5, time=0.5, limit=2.0, leak=0.0, band=3.0)

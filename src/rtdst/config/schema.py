@@ -341,10 +341,11 @@ class ModelCompensation(_Section):
     less robust to a table that is not the identified one). ``interaction`` feeds forward a
     yielding specimen's pull on the table (design §12.6; needs
     ``[test.table_model.force_path]``). ``servo_adaptation`` re-tunes the model's servo pair
-    on line (design §12.9; with ``adaptive_delay``): a second-order correction of the
-    inverse fitted to the achieved acceleration above ``servo_band`` Hz with forgetting time
-    ``servo_window`` s, integrated over ``servo_time`` s, its coefficients within
-    ``±servo_limit`` and leaking toward the identified model at ``servo_leak`` per s.
+    on line (design §12.9; with ``adaptive_delay``, and a model with a pole pair, the first
+    taken as the servo): a second-order correction of the inverse fitted to the achieved
+    acceleration above ``servo_band`` Hz with forgetting time ``servo_window`` s,
+    integrated over ``servo_time`` s, its coefficients within ``±servo_limit`` and leaking
+    toward the identified model at ``servo_leak`` per s.
     """
 
     lowpass: Annotated[float, Field(gt=0.0, le=1000.0)] = 100.0

@@ -280,7 +280,7 @@ class ModelCompensator(Compensator):
         self.servo = ServoAdaptation.design(
             tm, dt, s.lowpass, s.lowpass_shape, window=s.servo_window, time=s.servo_time,
             limit=s.servo_limit, leak=s.servo_leak, band=s.servo_band) \
-            if s.servo_adaptation and context.settings.adaptive_delay else None
+            if s.servo_adaptation and context.settings.adaptive_delay and tm.poles else None
         servo = (self.servo.new_arrays(ring) if self.servo is not None
                  else ServoAdaptation.idle_arrays(dt, ring))
         self.arrays = (diag, par, np.ascontiguousarray(exc.platform),
