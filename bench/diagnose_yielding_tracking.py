@@ -19,7 +19,9 @@ compensation, deterministic):
    the simulation's base, by band; then a fixed-base bilinear S1 (the interaction
    feed-forward's shadow, ``rtdst.realtime.compensation.interaction``) driven by the
    simulation's base acceleration, and by it plus the tracking error, whole and band by band:
-   which band of the tracking error makes S1's error.
+   which band of the tracking error makes S1's error; the disturbance observer replayed on
+   the recorded commands and table accelerations: its correction below 3 Hz over the yield
+   excursions, and the tracking error without it.
 3. **Prediction** — the model compensator's target over its horizon with the physical
    building's soil input (the stabilised coupling's residual) extrapolated as the loop does
    against known exactly (offline, on the recorded inputs): its error by band.
@@ -44,8 +46,14 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _common import machine, write_json
 from bench_tracking import _parse_set
 from rtdst.config import paper_config, with_overrides
+from rtdst.realtime.compensation.disturbance import (
+    DisturbanceObserver,
+    observer_predict,
+    observer_step,
+)
 from rtdst.realtime.compensation.interaction import InteractionFeedForward, interaction_step
 from rtdst.realtime.compensation.polynomial import polynomial_fit_matrix
+from rtdst.realtime.inverse import InverseFilter
 from rtdst.realtime.partitioned import soil_loads, soil_state_space
 from rtdst.results import compare
 from rtdst.results.criteria import criteria
@@ -112,6 +120,46 @@ def _shadow_top(model, a: np.ndarray) -> np.ndarray:
     return out
 
 
+def _observer_replay(model, ts) -> dict:
+    """The disturbance observer and the pull's feed-forward run again on the recorded sent
+    command and measured table acceleration (as the model compensator runs them): the
+    observer's correction as the table feels it (``−δ̂`` at the time it was predicted for)
+    below 3 Hz, against the tracking error with and without it, per window (% of the target's
+    RMS)."""
+    dt, tm = model.dt, model.config.test.table_model
+    s = model.config.test.compensation.model
+    tau_f = InverseFilter.design(tm, dt, s.lowpass, 1.0, shape=s.lowpass_shape).tau_filter
+    max_ahead = 1.0 + (2.0 * (tm.delay + tau_f) + 0.01) / dt
+    obs = DisturbanceObserver.design(tm, dt, s.disturbance_ratio, s.disturbance_lowpass,
+                                     max_ahead).new_arrays()
+    ff = InteractionFeedForward.design(model.building("S1"), tm.force_path, dt).new_arrays()
+    sent, meas = ts["table_command"].values, ts["table_achieved"].values
+    delay, gain = ts["delay_estimate"].values, ts["gain_estimate"].values
+    n = sent.size
+    effect = np.zeros(n)
+    for k in range(n):
+        pull = interaction_step(ff, float(meas[k]), k == 0)
+        observer_step(obs, float(sent[k]), float(meas[k]) - pull, (delay[k] - tau_f) / dt,
+                      float(gain[k]), k == 0)
+        at = k + round(1.0 + delay[k] / dt)
+        if at < n:
+            effect[at] = -observer_predict(obs, 1.0 + delay[k] / dt)
+    target = ts["table_target"].values
+    err = ts["table_achieved_true"].values - target
+    low = signal.butter(4, 3.0, fs=1.0 / dt, output="sos")
+    rms = float(np.sqrt(np.mean(target**2)))
+    out = {}
+    for a, b in ((0.0, 31.0), (9.0, 11.0), (11.0, 13.0), (13.0, 15.0)):
+        sel = slice(int(a / dt), int(b / dt))
+
+        def pct(x: np.ndarray, sel: slice = sel) -> float:
+            return 100.0 * float(np.sqrt(np.mean(signal.sosfiltfilt(low, x)[sel]**2))) / rms
+
+        out[f"{a:g}-{b:g} s"] = {"tracking_error": pct(err), "observer_correction": pct(effect),
+                                 "tracking_error_without_it": pct(err - effect)}
+    return out
+
+
 def _attribution(model, exc, sim) -> dict:
     ts = run_test(model, exc)
     dt = model.dt
@@ -140,6 +188,7 @@ def _attribution(model, exc, sim) -> dict:
             "whole": shadow_nrms(err),
             **{f"{lo:g}-{hi:g} Hz": shadow_nrms(_band_passed(err, lo, hi, dt))
                for lo, hi in BANDS}},
+        "observer_below_3Hz_pct": _observer_replay(model, ts),
         "test": ts,
     }
 
@@ -212,6 +261,10 @@ def run(criterion: str, record: str, pga: float, extra: dict) -> dict:
           f"{att['shadow_final_top_mm']['shadow']:.3f} mm, simulation "
           f"{att['shadow_final_top_mm']['simulation']:.3f} mm); outer loop's gain estimate "
           f"(median 9-15 s) {att['gain_estimate_median_9_15s']:.4f}")
+    for span, v in att["observer_below_3Hz_pct"].items():
+        print(f"{criterion:13s} below 3 Hz, {span}: tracking error {v['tracking_error']:.2f} %, "
+              f"observer's correction {v['observer_correction']:.2f} %, without it "
+              f"{v['tracking_error_without_it']:.2f} %")
     print(f"{criterion:13s} prediction error from extrapolating S1's residual by band: "
           f"{_fmt(pred['translation_error_by_band_pct'])}", flush=True)
     cfg = with_overrides(base, {"ground_motion.pga_g": 1.001 * pga})
