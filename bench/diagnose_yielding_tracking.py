@@ -22,6 +22,10 @@ compensation, deterministic):
    which band of the tracking error makes S1's error; the disturbance observer replayed on
    the recorded commands and table accelerations: its correction below 3 Hz over the yield
    excursions, and the tracking error without it.
+   In the default lab, the yielding specimen's pull on the table: the virtual lab replayed
+   under the recorded commands with S1 yielding and with S1 elastic (their difference is the
+   true pull) against the feed-forward's shadow, now and predicted over the horizon under the
+   true target; and the tracking error with S1 elastic under the same commands.
 3. **Prediction** — the model compensator's target over its horizon with the physical
    building's soil input (the stabilised coupling's residual) extrapolated as the loop does
    against known exactly (offline, on the recorded inputs): its error by band.
@@ -46,15 +50,24 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _common import machine, write_json
 from bench_tracking import _parse_set
 from rtdst.config import paper_config, with_overrides
+from rtdst.lab.base import LabSetup
+from rtdst.lab.factory import specimen_for, table_limits, table_model
+from rtdst.lab.virtual import VirtualLab
 from rtdst.realtime.compensation.disturbance import (
     DisturbanceObserver,
     observer_predict,
     observer_step,
 )
-from rtdst.realtime.compensation.interaction import InteractionFeedForward, interaction_step
+from rtdst.realtime.compensation.interaction import (
+    InteractionFeedForward,
+    interaction_advance,
+    interaction_begin,
+    interaction_step,
+)
 from rtdst.realtime.compensation.polynomial import polynomial_fit_matrix
 from rtdst.realtime.inverse import InverseFilter
 from rtdst.realtime.partitioned import soil_loads, soil_state_space
+from rtdst.realtime.rocking import RockingEquivalence
 from rtdst.results import compare
 from rtdst.results.criteria import criteria
 from rtdst.results.dataset import response
@@ -160,6 +173,63 @@ def _observer_replay(model, ts) -> dict:
     return out
 
 
+def _replayed_table(cfg, building, sent: np.ndarray, dt: float) -> np.ndarray:
+    """The virtual lab's true table acceleration under the commands ``sent``."""
+    lab = VirtualLab(specimen_for(cfg, building), table_model(cfg), exact_rocking=False)
+    lab.open(LabSetup(dt, building.n, sent.size, table_limits(cfg), building.name))
+    out = np.empty(sent.size)
+    for k, c in enumerate(sent):
+        lab.command(k, float(c))
+        lab.measure()
+        out[k] = lab.truth.buffer[building.n]
+    lab.close()
+    return out
+
+
+def _pull(model, ts, sim) -> dict:
+    """The default lab's pull: true (lab replays, S1 yielding less S1 elastic) against the
+    feed-forward's shadow now and 1 + h/dt steps ahead under the true target; each error
+    and the tracking error with S1 elastic, as % of the target's RMS and through the
+    fixed-base bilinear S1 (its top-displacement NRMS)."""
+    cfg, dt, s1 = model.config, model.dt, model.building("S1")
+    sent, target = ts["table_command"].values, ts["table_target"].values
+    true = ts["table_achieved_true"].values
+    elastic = _replayed_table(with_overrides(cfg, {"test.virtual_lab.specimen_yield_scale":
+                                                   100.0}), s1, sent, dt)
+    pull = _replayed_table(cfg, s1, sent, dt) - elastic
+    arr = InteractionFeedForward.design(s1, cfg.test.table_model.force_path, dt).new_arrays()
+    meas = ts["table_achieved"].values
+    ahead = round(1.0 + float(np.median(ts["delay_estimate"].values)) / dt)
+    now, predicted = np.zeros(true.size), np.zeros(true.size)
+    for k in range(true.size):
+        now[k] = interaction_step(arr, float(meas[k]), k == 0)
+        if k + ahead < true.size:
+            interaction_begin(arr)
+            for s in range(1, ahead + 1):
+                predicted[k + ahead] = interaction_advance(arr, float(target[k + s]))
+    eq = RockingEquivalence.design(s1, cfg.test.rocking_equivalence, dt,
+                                   cfg.test.rocking_damping_floor)
+
+    def twice(x: np.ndarray) -> np.ndarray:
+        return np.gradient(np.gradient(x, dt), dt)
+
+    du = ts["platform_translation"].values[:, 0] - sim["platform_translation"].values[:, 0]
+    dphi = ts["platform_rocking"].values[:, 0] - sim["platform_rocking"].values[:, 0]
+    base = target - twice(du) - eq.apply(twice(dphi))  # the simulation's, through K
+    d0 = _shadow_top(model, base)
+    r0, rms = float(np.sqrt(np.mean(d0**2))), float(np.sqrt(np.mean(target**2)))
+    out = {}
+    for name, x in (("tracking error", true - target), ("true pull", pull),
+                    ("pull less the shadow's now", pull - now),
+                    ("pull less the shadow's prediction", pull - predicted),
+                    ("tracking error, S1 elastic, same commands", elastic - target)):
+        d = _shadow_top(model, base + x)
+        out[name] = {"rms_pct_of_target": 100.0 * float(np.sqrt(np.mean(x**2))) / rms,
+                     "shadow_top_nrms_pct":
+                         100.0 * float(np.sqrt(np.mean((d - d0)**2))) / r0}
+    return out
+
+
 def _attribution(model, exc, sim) -> dict:
     ts = run_test(model, exc)
     dt = model.dt
@@ -240,15 +310,21 @@ def run(criterion: str, record: str, pga: float, extra: dict) -> dict:
     model = build(base)
     exc = excitation_for(model)
     sim = simulate(model, exc)
-    rows = {}
+    rows, default = {}, None
     for name, over in VARIANTS.items():
-        rows[name] = _s1(run_test(build(with_overrides(base, over)), exc), sim)
+        ts = run_test(build(with_overrides(base, over)), exc)
+        default = ts if name == "default" else default
+        rows[name] = _s1(ts, sim)
         r = rows[name]
         print(f"{criterion:13s} {name:30s} S1 NRMS d/a/V {r['top_displacement_nrms_pct']:5.2f}/"
               f"{r['top_acceleration_nrms_pct']:5.2f}/{r['base_shear_nrms_pct']:5.2f} %, "
               f"|peak| ≤ {r['peak_error_pct']:4.2f} %, final top "
               f"{r['final_top_displacement_mm']:6.3f} mm, J2_achieved "
               f"{r['J2_achieved_pct']:4.2f} %", flush=True)
+    pull = _pull(model, default, sim)
+    for name, v in pull.items():
+        print(f"{criterion:13s} default lab, {name}: {v['rms_pct_of_target']:.2f} % of the "
+              f"target's RMS; through the bilinear S1 {v['shadow_top_nrms_pct']:.2f} %")
     exact = build(with_overrides(base, EXACT))
     att = _attribution(exact, exc, sim)
     pred = _prediction(exact, exc, att.pop("test"))
@@ -274,7 +350,7 @@ def run(criterion: str, record: str, pga: float, extra: dict) -> dict:
     cond = 100.0 * float(np.sqrt(np.mean((d1 - d0)**2) / np.mean(d0**2)))
     print(f"{criterion:13s} simulation, PGA × 1.001: S1 top-displacement NRMS {cond:.2f} %",
           flush=True)
-    return {"variants": rows, "attribution": att, "prediction": pred,
+    return {"variants": rows, "pull_default_lab": pull, "attribution": att, "prediction": pred,
             "simulation_pga_0.1pct_top_nrms_pct": cond}
 
 
