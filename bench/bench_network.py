@@ -18,7 +18,9 @@ engineers, so figures are only comparable with that baseline):
 2. **round trip** at 1024 Hz (``rtdst lab ping``: commit + trial + getDaq, reply) over TCP
    and UDP against ``rtdst lab serve --lab virtual`` (real time, controller 2048 Hz) in
    another process: median, p99, p99.9, max, late replies. Goal p99.9 ≤ 200 µs (TCP),
-   ≤ 150 µs (UDP). (Watchdog budget 1000 periods: latency, not safety.)
+   ≤ 150 µs (UDP). (Watchdog budget 1000 periods: latency, not safety.) And the same client
+   against the C SimApp site server of ``floor_pingpong.c`` (``ping-c-site``): rtdst's
+   numerical side alone, the lab end a C program as OpenFresco's site server is.
 3. **El Centro** (paper system, full record) in real time at 1024 Hz over loopback TCP with
    the lab in another process (watchdog budget ``--budget``, default 3 loop periods):
    completed or not, overruns, round trips, the lab side's late updates and watchdog events.
@@ -246,6 +248,32 @@ def child_c_floor(transport: str, seconds: float, sched: str, mode: str,
             "wait": mode}
 
 
+def child_ping_c_site(transport: str, seconds: float, sched: str,
+                      exe: str) -> dict[str, object]:
+    """rtdst's numerical side alone: ``rtdst lab ping``'s client against the C SimApp site
+    server of ``floor_pingpong.c`` (receiver blocking), the lab end a C program as an
+    OpenFresco site server is."""
+    from rtdst.config import paper_config
+    from rtdst.lab.network import ping
+
+    cfg = paper_config()
+    server = subprocess.Popen([exe, "simapp", transport, "block"], stdout=subprocess.PIPE,
+                              text=True, preexec_fn=lambda: claim("server", sched))
+    try:
+        url = f"{transport}://127.0.0.1:{server.stdout.readline().strip()}"
+        server_sched = claim("server", sched, server.pid)
+        ping(url, 4, cfg.test.network, count=200, rate_hz=RATE)  # kernels compiled, warm
+        granted = claim("client", sched)
+        r = ping(url, 4, cfg.test.network, count=int(seconds * RATE), rate_hz=RATE)
+    finally:
+        server.kill()
+        server.wait()
+    return {"round_trip_us": r["round_trip_us"], "count": r["round_trips"],
+            "late_replies": r["late_replies"], "stopped_because": r["stopped_because"],
+            "lateness_us": r["lateness_us"],
+            "scheduling": {"client": granted, "server": server_sched}}
+
+
 # ------------------------------------------------------------------ 2./3. rtdst
 def start_server(config: Path, records: Path, env: dict, sched: str,
                  *args: str) -> tuple[subprocess.Popen, str, str]:
@@ -425,6 +453,8 @@ def main() -> None:
             out = child_c_floor(a[0], float(a[1]), a[2], a[3], a[4])
         elif args.child == "ping":
             out = child_ping(a[0], float(a[1]), a[2], work)
+        elif args.child == "ping-c-site":
+            out = child_ping_c_site(a[0], float(a[1]), a[2], a[3])
         else:
             out = child_test(a[0], work, float(a[1]) or None, float(a[2]))
         print(json.dumps(out))
@@ -439,8 +469,8 @@ def main() -> None:
         "goal_p999_us": {"tcp": 200.0, "udp": 150.0}, "runs": []}
     runs: list[dict] = report["runs"]
     scheds = args.sched.split(",")
-    c_floor = None if args.no_floor else build_c_floor()
-    if not args.no_floor and c_floor is None:
+    c_floor = build_c_floor()
+    if c_floor is None:
         report["c_floor"] = "not measured: no C compiler (cc) on this machine"
     for rnd in range(args.rounds):
         for sched in scheds:
@@ -472,6 +502,14 @@ def main() -> None:
                     runs.append({"kind": "ping", "code": name, "transport": transport,
                                  "sched": sched, "round": rnd, **r})
                     print(line(f"[{rnd}] ping {transport} {name} {sched}", r), flush=True)
+                    if c_floor is None:
+                        continue
+                    r = run_child("ping-c-site", sched, [transport, str(args.seconds), sched,
+                                                         str(c_floor)], src, args.seconds)
+                    runs.append({"kind": "ping-c-site", "code": name, "transport": transport,
+                                 "sched": sched, "round": rnd, **r})
+                    print(line(f"[{rnd}] ping {transport} {name} vs C site {sched}", r),
+                          flush=True)
     if not args.no_test:
         seconds = args.duration or 31929 / RATE
         for sched in scheds:

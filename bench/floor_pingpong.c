@@ -5,6 +5,13 @@
  *   floor_pingpong server tcp|udp block|spin      prints its port, echoes until the client goes
  *   floor_pingpong client tcp|udp block|spin PORT COUNT OUT.f64
  *                                                 COUNT paced round trips, µs as float64 to OUT
+ *   floor_pingpong simapp tcp|udp block|spin      a minimal SimApp site server (one client at a time):
+ *                                                 (UDP: the one-byte hello answered) the 11-int32
+ *                                                 ID message, then dataSize-float64
+ *                                                 messages; answers actions 6-15 with zeros,
+ *                                                 ends on 98/99 — the lab end as a C program
+ *                                                 (OpenFresco's site server is one), so that
+ *                                                 rtdst's client is measured against it alone
  * block: the receiver sleeps in recv (as rtdst's server does, in select);
  * spin:  both sides poll with MSG_DONTWAIT (the best case, a core each).
  */
@@ -67,6 +74,54 @@ static int serve(int udp, int flags) {
     return 0;
 }
 
+static int simapp(int udp, int flags) {
+    static double msg[1 << 16], out[1 << 16];
+    int id[11], one = 1;
+    struct sockaddr_in a = {0}, peer;
+    socklen_t len = sizeof a, pl = sizeof peer;
+    int s = socket(AF_INET, udp ? SOCK_DGRAM : SOCK_STREAM, 0);
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    if (bind(s, (struct sockaddr *)&a, sizeof a) || getsockname(s, (struct sockaddr *)&a, &len))
+        return perror("bind"), 1;
+    if (!udp) listen(s, 1);
+    printf("%d\n", ntohs(a.sin_port));
+    fflush(stdout);
+    for (;;) { /* one client after another, until killed */
+        int c = s, nb;
+        if (udp) { /* the one-byte hello and its answer, then the ID datagram */
+            char hello;
+            if (recvfrom(s, &hello, 1, 0, (struct sockaddr *)&peer, &pl) != 1) continue;
+            sendto(s, "b", 1, 0, (struct sockaddr *)&peer, pl);
+            if (recv(s, (char *)id, sizeof id, 0) != (ssize_t)sizeof id) continue;
+        } else {
+            c = accept(s, NULL, NULL);
+            setsockopt(c, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
+            if (!take(c, (char *)id, sizeof id, flags)) {
+                close(c);
+                continue;
+            }
+        }
+        /* over UDP a longer message would come split in 9126-byte datagrams: not served */
+        if (id[10] < 1 || id[10] > (1 << 16) || (udp && 8 * id[10] > 9126))
+            return fputs("simapp: dataSize out of range\n", stderr), 1;
+        nb = 8 * id[10];
+        for (;;) {
+            if (udp) {
+                if (recv(s, (char *)msg, (size_t)nb, flags) != nb) continue;
+            } else if (!take(c, (char *)msg, nb, flags)) {
+                break;
+            }
+            int action = (int)msg[0];
+            if (action >= 98) break;
+            if (action < 6 || action > 15) continue;
+            if (udp) sendto(s, out, (size_t)nb, 0, (struct sockaddr *)&peer, pl);
+            else send(c, out, (size_t)nb, 0);
+        }
+        if (!udp) close(c);
+    }
+}
+
 static int client(int udp, int flags, int port, int count, const char *path) {
     static char burst[3 * MESSAGE], reply[MESSAGE];
     struct sockaddr_in a = {0};
@@ -104,6 +159,7 @@ int main(int argc, char **argv) {
     if (argc < 4) return fputs("usage: see the header of floor_pingpong.c\n", stderr), 2;
     int udp = !strcmp(argv[2], "udp"), flags = strcmp(argv[3], "spin") ? 0 : MSG_DONTWAIT;
     if (!strcmp(argv[1], "server")) return serve(udp, flags);
+    if (!strcmp(argv[1], "simapp")) return simapp(udp, flags);
     if (argc < 7) return 2;
     return client(udp, flags, atoi(argv[4]), atoi(argv[5]), argv[6]);
 }

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import select
+import shutil
 import signal
 import socket
 import subprocess
@@ -318,6 +319,31 @@ def test_client_against_an_independent_peer_server(udp):
     actions = [int(m[0]) for m in peer.messages]
     assert actions == [1, 3, 6, 5, 3, 6, 5, 3, 6, 5, 99]  # open … commit k−1 before trial k
     assert peer.messages[3][1:5] == trials[0][1:5]
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler (cc)")
+@pytest.mark.parametrize("transport", ["tcp", "udp"])
+def test_ping_against_a_c_simapp_site_server(tmp_path, transport):
+    """A second, compiled peer: bench/floor_pingpong.c's SimApp site server (C, as
+    OpenFresco's is; the benchmark measures rtdst's client against it) takes the handshake
+    and 300 round trips, each reply of the announced 256 float64."""
+    from rtdst.lab.network import ping
+
+    exe = tmp_path / "floor_pingpong"
+    source = Path(__file__).parents[1] / "bench" / "floor_pingpong.c"
+    subprocess.run([shutil.which("cc"), "-O2", "-o", str(exe), str(source)], check=True)
+    server = subprocess.Popen([str(exe), "simapp", transport, "block"], stdout=subprocess.PIPE,
+                              text=True)
+    try:
+        url = f"{transport}://{HOST}:{server.stdout.readline().strip()}"
+        for _ in range(2):  # one client after another, as a site server serves them
+            r = ping(url, 4, count=300, rate_hz=2048.0)
+            assert r["round_trips"] == 300 and r["lost"] is None
+            assert r["stopped_because"].startswith("completed")
+            assert r["sizes"].endswith("dataSize 256")
+    finally:
+        server.kill()
+        server.wait()
 
 
 def test_the_table_reference_sent_is_the_band_limited_motion_the_limits_check():
