@@ -19,8 +19,10 @@ engineers, so figures are only comparable with that baseline):
    and UDP against ``rtdst lab serve --lab virtual`` (real time, controller 2048 Hz) in
    another process: median, p99, p99.9, max, late replies. Goal p99.9 ≤ 200 µs (TCP),
    ≤ 150 µs (UDP). (Watchdog budget 1000 periods: latency, not safety.) And the same client
-   against the C SimApp site server of ``floor_pingpong.c`` (``ping-c-site``): rtdst's
-   numerical side alone, the lab end a C program as OpenFresco's site server is.
+   against two compiled SimApp site servers (``ping-c-site``: ``floor_pingpong.c``'s, TCP and
+   UDP; ``ping-numba-site``: one whose message loop is a numba function calling libc, TCP):
+   rtdst's numerical side alone, the lab end a compiled program as OpenFresco's site server
+   is, and what rtdst's own server would reach with its message path compiled.
 3. **El Centro** (paper system, full record) in real time at 1024 Hz over loopback TCP with
    the lab in another process (watchdog budget ``--budget``, default 3 loop periods):
    completed or not, overruns, round trips, the lab side's late updates and watchdog events.
@@ -248,17 +250,64 @@ def child_c_floor(transport: str, seconds: float, sched: str, mode: str,
             "wait": mode}
 
 
-def child_ping_c_site(transport: str, seconds: float, sched: str,
-                      exe: str) -> dict[str, object]:
-    """rtdst's numerical side alone: ``rtdst lab ping``'s client against the C SimApp site
-    server of ``floor_pingpong.c`` (receiver blocking), the lab end a C program as an
+def numba_site_server() -> None:
+    """A minimal SimApp site server (TCP) whose message loop is one numba function calling
+    libc's ``recv``/``send`` through ctypes — no Python between a message and its reply:
+    what rtdst's lab server would reach with its message path compiled (design §11.8)."""
+    import ctypes
+
+    from numba import njit
+
+    libc = ctypes.CDLL(None)
+    recv, send = libc.recv, libc.send
+    for f in (recv, send):  # buffers passed as addresses (size_t): the C ABI is the same
+        f.argtypes = [ctypes.c_int, ctypes.c_size_t, ctypes.c_size_t, ctypes.c_int]
+        f.restype = ctypes.c_ssize_t
+
+    @njit
+    def serve_messages(fd: int, inbox: np.ndarray, out: np.ndarray, nb: int) -> int:
+        ip, op = inbox.ctypes.data, out.ctypes.data
+        while True:
+            got = 0
+            while got < nb:
+                r = recv(fd, ip + got, nb - got, 0)
+                if r <= 0:
+                    return 0
+                got += r
+            action = int(inbox[0])
+            if action >= 98:
+                return action
+            if 6 <= action <= 15:
+                send(fd, op, nb, 0)
+
+    listener = socket.create_server(("127.0.0.1", 0))
+    print(listener.getsockname()[1], flush=True)
+    while True:  # one client after another, until killed
+        conn, _ = listener.accept()
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        ident = np.frombuffer(conn.recv(44, socket.MSG_WAITALL), "<i4")
+        size = int(ident[10])
+        serve_messages(conn.fileno(), np.zeros(size), np.zeros(size), 8 * size)
+        conn.close()
+
+
+SITES = {"c": "the C SimApp site server of floor_pingpong.c",
+         "numba": "a SimApp site server whose message loop is compiled (numba + libc)"}
+
+
+def child_ping_site(site: str, transport: str, seconds: float, sched: str,
+                    exe: str) -> dict[str, object]:
+    """rtdst's numerical side alone: ``rtdst lab ping``'s client against a compiled SimApp
+    site server (:data:`SITES`; receiver blocking), the lab end a compiled program as an
     OpenFresco site server is."""
     from rtdst.config import paper_config
     from rtdst.lab.network import ping
 
     cfg = paper_config()
-    server = subprocess.Popen([exe, "simapp", transport, "block"], stdout=subprocess.PIPE,
-                              text=True, preexec_fn=lambda: claim("server", sched))
+    cmd = ([exe, "simapp", transport, "block"] if site == "c"
+           else [sys.executable, __file__, "--child", "numba-site"])
+    server = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True,
+                              preexec_fn=lambda: claim("server", sched))
     try:
         url = f"{transport}://127.0.0.1:{server.stdout.readline().strip()}"
         server_sched = claim("server", sched, server.pid)
@@ -268,7 +317,7 @@ def child_ping_c_site(transport: str, seconds: float, sched: str,
     finally:
         server.kill()
         server.wait()
-    return {"round_trip_us": r["round_trip_us"], "count": r["round_trips"],
+    return {"site": SITES[site], "round_trip_us": r["round_trip_us"], "count": r["round_trips"],
             "late_replies": r["late_replies"], "stopped_because": r["stopped_because"],
             "lateness_us": r["lateness_us"],
             "scheduling": {"client": granted, "server": server_sched}}
@@ -453,8 +502,12 @@ def main() -> None:
             out = child_c_floor(a[0], float(a[1]), a[2], a[3], a[4])
         elif args.child == "ping":
             out = child_ping(a[0], float(a[1]), a[2], work)
-        elif args.child == "ping-c-site":
-            out = child_ping_c_site(a[0], float(a[1]), a[2], a[3])
+        elif args.child == "numba-site":
+            numba_site_server()
+            return
+        elif args.child.startswith("ping-site-"):
+            out = child_ping_site(args.child.removeprefix("ping-site-"), a[0], float(a[1]),
+                                  a[2], a[3])
         else:
             out = child_test(a[0], work, float(a[1]) or None, float(a[2]))
         print(json.dumps(out))
@@ -502,14 +555,17 @@ def main() -> None:
                     runs.append({"kind": "ping", "code": name, "transport": transport,
                                  "sched": sched, "round": rnd, **r})
                     print(line(f"[{rnd}] ping {transport} {name} {sched}", r), flush=True)
-                    if c_floor is None:
-                        continue
-                    r = run_child("ping-c-site", sched, [transport, str(args.seconds), sched,
-                                                         str(c_floor)], src, args.seconds)
-                    runs.append({"kind": "ping-c-site", "code": name, "transport": transport,
-                                 "sched": sched, "round": rnd, **r})
-                    print(line(f"[{rnd}] ping {transport} {name} vs C site {sched}", r),
-                          flush=True)
+                    for site in ("c", "numba"):
+                        if c_floor is None if site == "c" else transport == "udp":
+                            continue  # no compiler; the numba site serves TCP only
+                        r = run_child(f"ping-site-{site}", sched,
+                                      [transport, str(args.seconds), sched, str(c_floor)], src,
+                                      args.seconds)
+                        runs.append({"kind": f"ping-{site}-site", "code": name,
+                                     "transport": transport, "sched": sched, "round": rnd,
+                                     **r})
+                        print(line(f"[{rnd}] ping {transport} {name} vs {site} site {sched}",
+                                   r), flush=True)
     if not args.no_test:
         seconds = args.duration or 31929 / RATE
         for sched in scheds:
