@@ -299,17 +299,27 @@ def _loop_conditions(pause_gc: bool, rt_priority: int | None,
                      notes: list[str]) -> Iterator[None]:
     """Garbage collector paused, real-time priority (opt-in), stop signals raised."""
     restore = realtime_priority(rt_priority, notes) if rt_priority is not None else None
-    gc_was = gc.isenabled()
-    if pause_gc:
-        gc.disable()
     try:
-        with stop_signals():
+        with paused_gc(pause_gc), stop_signals():
             yield
     finally:
-        if pause_gc and gc_was:
-            gc.enable()
         if restore is not None:
             restore()
+
+
+@contextmanager
+def paused_gc(pause: bool = True) -> Iterator[None]:
+    """The garbage collector paused (``pause``) and restored after: a collection of a large
+    heap stalls a fixed-rate loop for milliseconds; a loop that makes no reference cycles
+    frees everything by reference counting anyway."""
+    was = gc.isenabled()
+    if pause:
+        gc.disable()
+    try:
+        yield
+    finally:
+        if pause and was:
+            gc.enable()
 
 
 def run_realtime(step_fn: Callable[[int], object], n_steps: int, rate_hz: float, *,

@@ -47,8 +47,30 @@ from numba import njit
 
 from rtdst.interrupts import deferred_signals
 from rtdst.lab.base import Lab, LabError, LabSetup, TableLimits
-from rtdst.lab.network import channels
+from rtdst.lab.network import channels, fastpath
 from rtdst.lab.network.channels import ChannelMap
+from rtdst.lab.network.fastpath import (
+    ARRIVAL,
+    COMMAND,
+    HAS_UPDATE,
+    HAVE,
+    LATE,
+    LATE_NS,
+    MAX_GAPS,
+    N_GAPS,
+    PREV_TARGET,
+    SENT,
+    START,
+    T_DEAD,
+    TARGET,
+    TICKS_SINCE_UPDATE,
+    UPDATES,
+    CompiledPath,
+    arrival_from_stamp,
+    fill_reply,
+    record_update,
+    serve_until,
+)
 from rtdst.lab.network.link import LinkLost, is_loopback, set_nodelay
 from rtdst.lab.network.simapp import (
     ID_BYTES,
@@ -61,7 +83,7 @@ from rtdst.lab.network.simapp import (
     ProtocolError,
     Sizes,
 )
-from rtdst.realtime.executive import prefaulted, ramp_values, realtime_priority
+from rtdst.realtime.executive import paused_gc, prefaulted, ramp_values, realtime_priority
 
 WAITING, CORRECTOR, PREDICTOR, RAMP = 0, 1, 2, 3
 PHASES = "0 waiting for the first update, 1 corrector, 2 predictor (update late), 3 ramp-down"
@@ -157,8 +179,8 @@ def arrival_time(ancillary: list, not_before: int) -> int:
     for _, kind, data in ancillary:
         if kind == _SO_TIMESTAMPNS and len(data) >= _TIMESPEC.size:
             sec, nsec = _TIMESPEC.unpack_from(data)
-            at = sec * 1_000_000_000 + nsec - (time.time_ns() - now)
-            return max(at, not_before) if not_before - 1_000_000 <= at <= now else now
+            return arrival_from_stamp(sec * 1_000_000_000 + nsec, time.time_ns() - now, now,
+                                      not_before)
     return now
 
 
@@ -295,6 +317,8 @@ class LabServer:
             lab = self.make_lab()
             lab.warmup()
             channels.warmup()
+            if fastpath.AVAILABLE:
+                fastpath.warmup()
             _write_row(np.zeros((1, 5)), 0, 0.0, 0.0, 0.0, 0.0, np.zeros(1))
             _take_readings(np.zeros(3), np.zeros(1), np.zeros(1), 0.0)
             self.scheduling = claim_scheduling(self.opt.cpu, self.opt.rt_priority)
@@ -364,6 +388,7 @@ class LabServer:
         try:
             s.run()
         finally:
+            s.sync_summary()
             if conn is not None:
                 conn.close()
         try:
@@ -430,10 +455,13 @@ class _Session:
         self.src = np.zeros(6)
         self.rec = _Record(7 + 3 * n)  # time, target, command, phase, readings
         self.tick = 0
-        self.command = 0.0
-        self.target = math.nan
-        self.has_update = False
-        self._t_update = self._t_dead = 0
+        # the session's state, shared with the compiled message path (fastpath's slots)
+        self.ist = np.zeros(fastpath.N_STATE, np.int64)
+        self.ist[LATE_NS] = int(self.opt.late_periods * self.opt.loop_dt * 1e9)
+        self.fst = np.zeros(4)
+        self.fst[TARGET] = math.nan
+        self.gaps = np.zeros(MAX_GAPS)
+        self._compiled: CompiledPath | None = None
         self._shear = hasattr(type(lab), "storey_shear")
         self._no_shear = np.zeros(0)
 
@@ -469,6 +497,12 @@ class _Session:
                     f" after {got} of {nbytes} bytes (short message)" if got else ""))
             got += n
 
+    def sync_summary(self) -> None:
+        """Updates, late updates and their gaps into the summary."""
+        sm, ist = self.summary, self.ist
+        sm.updates, sm.late_updates = int(ist[UPDATES]), int(ist[LATE])
+        sm.late_gaps_ms = [float(g) for g in self.gaps[:ist[N_GAPS]]]
+
     def _stranger(self, peer, nbytes: int) -> None:
         self.srv.log(f"refused {peer[0]}:{peer[1]}: another client is connected (one at a "
                      f"time); {nbytes}-byte datagram ignored")
@@ -496,10 +530,11 @@ class _Session:
                 self.srv.log(f"client {sm.client}: {sm.stopped_because}")
                 return
             try:
-                if o.realtime:
-                    self._run_realtime()
-                else:
-                    self._run_lockstep()
+                with paused_gc():
+                    if o.realtime:
+                        self._run_realtime()
+                    else:
+                        self._run_lockstep()
                 reason, clean = "completed", True
             except _SessionEnd as end:
                 reason, clean = str(end), end.clean
@@ -515,7 +550,8 @@ class _Session:
                     self._drop_link()
                     if not clean:
                         sm.watchdog.append({"tick": self.tick, "time_s": self._lab_time(),
-                                            "update": sm.updates, "reason": reason})
+                                            "update": int(self.ist[UPDATES]),
+                                            "reason": reason})
                         self.srv.log(f"client {sm.client}: {reason} — ramping the table to "
                                      "zero")
                     note = self._ramp_to_rest()
@@ -561,11 +597,15 @@ class _Session:
             return False
         updated = self._drain()  # first: a DIE that came with a new client's call ends this
         if self._listener is not None and self._listener in ready:  # session before it
-            conn, peer = self._listener.accept()
-            self.srv.log(f"refused {peer[0]}:{peer[1]}: another client is connected "
-                         "(one at a time)")
-            conn.close()
+            self._refuse()
         return updated
+
+    def _refuse(self) -> None:
+        """A second client at the listener: accepted and closed with a message."""
+        conn, peer = self._listener.accept()
+        self.srv.log(f"refused {peer[0]}:{peer[1]}: another client is connected (one at a "
+                     "time)")
+        conn.close()
 
     def _drain(self) -> bool:
         """Take in and handle every complete message waiting, without blocking: over TCP one
@@ -575,9 +615,10 @@ class _Session:
 
     def _drain_tcp(self) -> bool:
         nb, cap, view, sock = self.sizes.nbytes, self._cap, self._inbox_view, self._sock
+        ist = self.ist
         updated = False
         for _ in range(_MAX_READS):  # bounded: the clock must tick
-            have = self._have
+            have = int(ist[HAVE])
             try:
                 n, anc, _, _ = sock.recvmsg_into((view[have:] if have else view,), _ANC)
             except BlockingIOError:
@@ -588,18 +629,25 @@ class _Session:
                 raise LinkLost("client closed the connection" + (
                     f" in the middle of a message ({have} of {nb} bytes: short message)"
                     if have else " without DIE"))
-            arrival = arrival_time(anc, self._t_dead)
-            have += n
-            whole = have // nb
-            self._have = 0 if whole else have  # a message cut short stays for the next read
-            for i in range(whole):
-                updated |= self._handle(self._inbox[i], arrival)
-            rest = have - whole * nb
-            if rest and whole:
-                view[:rest] = view[whole * nb:have]
-                self._have = rest
-            if have < cap:  # the read took everything there was
+            ist[HAVE] = have + n
+            updated |= self._handle_inbox(arrival_time(anc, int(ist[T_DEAD])))
+            if have + n < cap:  # the read took everything there was
                 break
+        return updated
+
+    def _handle_inbox(self, arrival: int) -> bool:
+        """Handle the whole messages at the front of the inbox (TCP); a message cut short
+        stays there for the next read. Returns whether a setTrialResponse came."""
+        nb, view, ist = self.sizes.nbytes, self._inbox_view, self.ist
+        have = int(ist[HAVE])
+        whole = have // nb
+        updated = False
+        for i in range(whole):
+            updated |= self._handle(self._inbox[i], arrival)
+        rest = have - whole * nb
+        if rest and whole:
+            view[:rest] = view[whole * nb:have]
+        ist[HAVE] = rest
         return updated
 
     def _drain_udp(self) -> bool:
@@ -616,7 +664,7 @@ class _Session:
             if n != nb:
                 raise ProtocolError(f"{'short' if n < nb else 'oversized'} message: {n} bytes,"
                                     f" expected {nb}")
-            updated |= self._handle(frame, arrival_time(anc, self._t_dead))
+            updated |= self._handle(frame, arrival_time(anc, int(self.ist[T_DEAD])))
         return updated
 
     def _handle(self, frame: Frame, arrival: int) -> bool:
@@ -627,7 +675,7 @@ class _Session:
             a = self.src[2]
             if not math.isfinite(a):
                 raise ProtocolError(f"non-finite table command {a} in update "
-                                    f"{self.summary.updates}")
+                                    f"{int(self.ist[UPDATES])}")
             self._update(a, arrival)
             return True
         if action in REPLIES:
@@ -638,35 +686,19 @@ class _Session:
 
     def _reply(self, action: int) -> None:
         tx = self.tx
-        channels.fill_daq(tx.values, self.ext, self.map.daq_dest, self.map.daq_factor)
-        if action in SINGLE_GET:
-            keep = self.sizes.daq_slices()[SINGLE_GET[Action(action)]]
-            tx.values[:keep.start] = 0.0
-            tx.values[keep.stop:] = 0.0
-        elif action != Action.GET_DAQ_RESPONSE:  # stiffness, damping, mass: none to offer
-            tx.values[:] = 0.0
+        keep = (self.sizes.daq_slices()[SINGLE_GET[Action(action)]] if action in SINGLE_GET
+                else slice(0, tx.values.size if action == Action.GET_DAQ_RESPONSE else 0))
+        fill_reply(tx.values, self.ext, self.map.daq_dest, self.map.daq_factor, keep.start,
+                   keep.stop)  # stiffness, damping, mass: none to offer (zeros)
         if self.udp:
             self.srv.sock.sendto(tx.view, self.peer)
         else:
             self.conn.sendall(tx.view)
-        self._t_dead = time.perf_counter_ns()  # the client cannot answer before this
+        self.ist[T_DEAD] = time.perf_counter_ns()  # the client cannot answer before this
 
     def _update(self, a: float, now: int) -> None:
         """Update ``a`` received at ``now`` (:meth:`_arrival`)."""
-        sm = self.summary
-        if self.has_update and self.opt.realtime:
-            gap = (now - self._t_dead) * 1e-9
-            if gap > self.opt.late_periods * self.opt.loop_dt:
-                sm.late_updates += 1
-                if len(sm.late_gaps_ms) < 1000:
-                    sm.late_gaps_ms.append(round(gap * 1e3, 3))
-        self._t_update = self._t_dead = now
-        sm.updates += 1
-        self._prev_target = self.target if self.has_update else a
-        self.target = a
-        self._start = self.command
-        self._m = 0
-        self.has_update = True
+        record_update(self.ist, self.fst, self.gaps, a, now, self.opt.realtime)
         if not self.opt.realtime:
             self._step(a, CORRECTOR)
 
@@ -679,11 +711,11 @@ class _Session:
             lab.safe_command(self.tick, command)
         else:
             lab.command(self.tick, command)
-        self.command = command
+        self.fst[COMMAND] = command
         t = self._lab_time()
         _take_readings(self.ext, lab.measure().buffer,
                        lab.storey_shear if self._shear else self._no_shear, t)
-        self.rec.add(t, self.target, command, phase, self.ext)
+        self.rec.add(t, self.fst[TARGET], command, phase, self.ext)
         self.tick += 1
 
     def _lab_time(self) -> float:
@@ -694,12 +726,13 @@ class _Session:
         """The inbox: TCP ``_INBOX`` message slots of one buffer (one read takes in all that
         is there, decoded in place); UDP one slot and a spare byte (an oversized datagram)."""
         nb = self.sizes.nbytes
-        self._have = 0
+        self.ist[HAVE] = 0
         self._cap = nb + 1 if self.udp else _INBOX * nb
         buffer = bytearray(max(self._cap, MAX_UDP_DATAGRAM + 1) if self.udp else self._cap)
         self._inbox = [Frame(self.sizes, buffer, i * nb) for i in range(1 if self.udp
                                                                          else _INBOX)]
         self._inbox_view = memoryview(buffer)
+        self._inbox_bytes = np.frombuffer(buffer, np.uint8)
         self._sock = self.srv.sock if self.udp else self.conn
         self._listener = None if self.udp else self.srv.sock
         self._watch = [self._sock] if self.udp else [self._sock, self._listener]
@@ -709,6 +742,8 @@ class _Session:
                 self._sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
             except OSError:  # no receive timestamps: the time of the read stands in
                 pass
+        if fastpath.AVAILABLE and not self.udp and self.opt.realtime:
+            self._compiled = CompiledPath(self._sock.fileno(), self._listener.fileno())
 
     def _run_lockstep(self) -> None:
         self._setup_reader()
@@ -718,14 +753,15 @@ class _Session:
             while not self._wait(min(timeout, 0.2)):
                 if time.perf_counter() - t0 > timeout:
                     raise _SessionEnd(f"watchdog: no update for {timeout:g} s after update "
-                                      f"{self.summary.updates} (timeout)")
+                                      f"{int(self.ist[UPDATES])} (timeout)")
 
     def _run_realtime(self) -> None:
         """The controller loop: a tick every ``dt_c`` on absolute deadlines. Between ticks
-        it sleeps in ``select`` until a message comes (handled at once: a DAQ request is
-        answered within the wait) or the next tick is ``spin_us`` away, then spins. Before
-        each tick it takes in whatever has arrived, so that an update that came while this
-        process was not running (a tick, a stall of its own) is never judged missing."""
+        it waits until a message comes (handled at once: a DAQ request is answered within the
+        wait — over TCP by the compiled path, :meth:`_serve`) or the next tick is ``spin_us``
+        away, then spins. Before each tick it takes in whatever has arrived, so that an
+        update that came while this process was not running (a tick, a stall of its own) is
+        never judged missing."""
         self._setup_reader()
         o = self.opt
         nper = o.factor
@@ -737,46 +773,72 @@ class _Session:
         start = t0
         deadline = t0 + period
         perf = time.perf_counter_ns
+        ist, fst = self.ist, self.fst
         while True:
             left = deadline - perf()
             if left > spin_ns:
-                self._wait((left - spin_ns) * 1e-9)
+                if self._compiled is not None:
+                    self._serve(deadline - spin_ns)
+                else:
+                    self._wait((left - spin_ns) * 1e-9)
                 continue
-            self._drain()
+            if self._compiled is not None:
+                self._serve(0)
+            else:
+                self._drain()
             now = perf()
             if now < deadline:
                 continue
             if now - deadline > period:
                 self.summary.controller_overruns += 1
             deadline += period
-            if not self.has_update:
+            if not ist[HAS_UPDATE]:
                 if now - start > first_ns:
                     raise _SessionEnd(f"watchdog: no first update within {o.timeout_s:g} s "
                                       "(timeout)")
                 self._step(0.0, WAITING)
                 continue
-            if now - self._t_dead > budget_ns:  # the lab's own slow replies do not count
+            gap = now - int(ist[T_DEAD])
+            if gap > budget_ns:  # the lab's own slow replies do not count
                 raise _SessionEnd(
-                    f"watchdog: no update for {(now - self._t_dead) * 1e-6:.1f} ms > budget "
+                    f"watchdog: no update for {gap * 1e-6:.1f} ms > budget "
                     f"{o.budget_periods:g} loop periods ({budget_ns * 1e-6:.1f} ms) after "
-                    f"update {self.summary.updates}")
-            self._m += 1
-            m = self._m
+                    f"update {int(ist[UPDATES])}")
+            ist[TICKS_SINCE_UPDATE] += 1
+            m = int(ist[TICKS_SINCE_UPDATE])
+            target, begin = fst[TARGET], fst[START]
             if m <= nper:  # corrector: from where the table is to the new target
-                c = self._start + (m / nper) * (self.target - self._start)
+                c = begin + (m / nper) * (target - begin)
                 phase = CORRECTOR
             else:  # predictor: on along the last slope for one more period, then hold
                 ahead = min(m - nper, nper) / nper
-                c = self.target + ahead * (self.target - self._prev_target)
+                c = target + ahead * (target - fst[PREV_TARGET])
                 phase = PREDICTOR
             self._step(c, phase)
+
+    def _serve(self, until_ns: int) -> None:
+        """Wait until ``until_ns`` in the compiled message path; what it hands back is done
+        here as the Python path does it (design §11.9)."""
+        p, mp, tx = self._compiled, self.map, self.tx
+        code = serve_until(until_ns, p.fds, p.nfds, self._inbox_bytes.view(np.float64),
+                           self._inbox_bytes, self.sizes.nbytes, p.msghdr, p.iov, p.control,
+                           p.ts, self.ist, self.fst, self.gaps, self.src, mp.ctrl_code,
+                           mp.ctrl_factor, tx.values, self.ext, mp.daq_dest, mp.daq_factor)
+        if code == fastpath.LISTENER:
+            self._refuse()
+        elif code == fastpath.SEND_FAILED:
+            self.conn.sendall(tx.view[int(self.ist[SENT]):])
+            self.ist[T_DEAD] = time.perf_counter_ns()
+        elif code == fastpath.FALLBACK:
+            self._handle_inbox(int(self.ist[ARRIVAL]))
+            self._drain()
 
     def _ramp_to_rest(self) -> str:
         """Bring the table from its last command to exactly zero (paced in real time)."""
         o = self.opt
         dt = o.loop_dt / (o.factor if o.realtime else 1)
         n = max(1, round(o.ramp_down / dt))
-        values = ramp_values(self.command, n, "cosine")
+        values = ramp_values(self.fst[COMMAND], n, "cosine")
         period = int(dt * 1e9)
         t0 = time.perf_counter_ns()
         for i in range(n):  # called with stop signals deferred: nothing cuts it short

@@ -1,0 +1,266 @@
+"""The lab server's message path compiled (design §11.9): wait, read, decode, answer.
+
+Between two controller ticks the real-time TCP server (:mod:`~rtdst.lab.network.server`)
+waits in one call of :func:`serve_until`, a numba kernel that calls libc (``ppoll``,
+``recvmsg``, ``send``, ``clock_gettime``) through ctypes: a burst ``commitState,
+setTrialResponse, getDaqResponse`` is read with its kernel receive stamp, decoded in place and
+answered without returning to Python. The kernel handles only the ordinary messages — the
+ignored actions (open, setup, execute, commitState), a finite ``setTrialResponse`` and
+``getDaqResponse`` — and hands everything else back to the Python path *unconsumed*, at the
+front of the inbox: a garbled or unknown action, a non-finite command, the single and matrix
+gets, DIE/shutdown, an end of stream, a read or send error, a signal, a second client at the
+listener. The Python path then does exactly what it always did (its messages, its faults),
+so the kernel changes the speed of the ordinary step and nothing else.
+
+The bookkeeping of an update (:func:`record_update`: late updates, the predictor–corrector's
+target) and of a reply (:func:`fill_reply`) are the same compiled functions on both paths.
+
+Linux on a 64-bit machine only (the layout of ``struct msghdr``/``pollfd``/``cmsghdr``);
+elsewhere :data:`AVAILABLE` is false and the server keeps its Python path.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import struct
+import sys
+
+import numpy as np
+from numba import njit
+
+from rtdst.lab.network.channels import fill_daq, read_ctrl
+
+#: the compiled path can run here
+AVAILABLE = sys.platform == "linux" and struct.calcsize("P") == 8
+
+# int64 session state shared by the Python path and the kernel
+(HAVE, HAS_UPDATE, T_DEAD, T_UPDATE, UPDATES, LATE, TICKS_SINCE_UPDATE, N_GAPS, LATE_NS, ARRIVAL,
+ SENT) = range(11)
+N_STATE = 11
+# float64 session state
+TARGET, PREV_TARGET, START, COMMAND = range(4)
+MAX_GAPS = 1000  # late gaps kept (ms)
+
+# what serve_until returns
+WAITED, FALLBACK, LISTENER, SEND_FAILED = 0, 1, 2, 3
+
+_SOL_SOCKET, _SCM_TIMESTAMPNS = 1, 35
+_POLLIN = 1
+_MSG_DONTWAIT = 0x40
+_CLOCK_REALTIME, _CLOCK_MONOTONIC = 0, 1
+_IGNORED = (1.0, 2.0, 4.0, 5.0)  # open, setup, execute, commitState: nothing to do
+
+
+def _libc_functions():
+    libc = ctypes.CDLL(None)
+    size, ssize = ctypes.c_size_t, ctypes.c_ssize_t
+    spec = {"ppoll": ([size, ctypes.c_ulong, size, size], ctypes.c_int),
+            "recvmsg": ([ctypes.c_int, size, ctypes.c_int], ssize),
+            "send": ([ctypes.c_int, size, size, ctypes.c_int], ssize),
+            "clock_gettime": ([ctypes.c_int, size], ctypes.c_int)}
+    out = []
+    for name, (argtypes, restype) in spec.items():  # pointers passed as addresses (size_t)
+        f = getattr(libc, name)
+        f.argtypes, f.restype = argtypes, restype
+        out.append(f)
+    return out
+
+
+if AVAILABLE:
+    _ppoll, _recvmsg, _send, _clock_gettime = _libc_functions()
+
+
+@njit(cache=True, nogil=True)
+def arrival_from_stamp(stamp_ns: int, wall_minus_perf: int, now: int, not_before: int) -> int:
+    """A kernel receive stamp (CLOCK_REALTIME, ns) on the performance counter's scale; ``now``
+    when it is absent (``stamp_ns`` 0), in the future, or over 1 ms before ``not_before`` (a
+    step of the wall clock), else not before ``not_before`` (design §11.3)."""
+    if stamp_ns == 0:
+        return now
+    at = stamp_ns - wall_minus_perf
+    if not_before - 1_000_000 <= at <= now:
+        return max(at, not_before)
+    return now
+
+
+@njit(cache=True, nogil=True)
+def record_update(ist: np.ndarray, fst: np.ndarray, gaps: np.ndarray, a: float, now: int,
+                  realtime: bool) -> None:
+    """Update ``a`` received at ``now``: counted late when it came more than ``LATE_NS`` after
+    the previous one or the reply it waited for (the later); the corrector starts from the
+    command where the table is."""
+    if ist[HAS_UPDATE] and realtime:
+        gap = now - ist[T_DEAD]
+        if gap > ist[LATE_NS]:
+            ist[LATE] += 1
+            if ist[N_GAPS] < gaps.size:
+                gaps[ist[N_GAPS]] = round(gap * 1e-6, 3)
+                ist[N_GAPS] += 1
+    ist[T_UPDATE] = now
+    ist[T_DEAD] = now
+    ist[UPDATES] += 1
+    fst[PREV_TARGET] = fst[TARGET] if ist[HAS_UPDATE] else a
+    fst[TARGET] = a
+    fst[START] = fst[COMMAND]
+    ist[TICKS_SINCE_UPDATE] = 0
+    ist[HAS_UPDATE] = 1
+
+
+@njit(cache=True, nogil=True)
+def fill_reply(tx: np.ndarray, ext: np.ndarray, dest: np.ndarray, factor: np.ndarray,
+               keep_start: int, keep_stop: int) -> None:
+    """The reply to a get: the DAQ vector, zero outside ``[keep_start, keep_stop)`` (a single
+    get keeps its own slot; a matrix get keeps none)."""
+    fill_daq(tx, ext, dest, factor)
+    for i in range(keep_start):
+        tx[i] = 0.0
+    for i in range(keep_stop, tx.size):
+        tx[i] = 0.0
+
+
+# the kernels that call libc hold ctypes function pointers: numba cannot cache them on disk,
+# they are compiled when the server starts (fastpath.warmup, before it listens)
+@njit(nogil=True)
+def _now(clock: int, ts: np.ndarray) -> int:
+    _clock_gettime(clock, ts.ctypes.data)
+    return ts[0] * 1_000_000_000 + ts[1]
+
+
+@njit(nogil=True)
+def serve_until(deadline: int, fds: np.ndarray, nfds: int, inbox: np.ndarray,
+                inbox_bytes: np.ndarray, nb: int, msghdr: np.ndarray, iov: np.ndarray,
+                control: np.ndarray, ts: np.ndarray, ist: np.ndarray, fst: np.ndarray,
+                gaps: np.ndarray, src: np.ndarray, ctrl_code: np.ndarray,
+                ctrl_factor: np.ndarray, tx: np.ndarray, ext: np.ndarray,
+                daq_dest: np.ndarray, daq_factor: np.ndarray) -> int:
+    """Serve ordinary messages on the connection ``fds[0]`` until ``deadline`` (perf-counter
+    ns; returns :data:`WAITED`; a deadline passed: what is there now, without waiting), or
+    hand back to Python (:data:`FALLBACK`: the message at the
+    front of the inbox, ``ist[HAVE]`` bytes there, came at ``ist[ARRIVAL]``;
+    :data:`LISTENER`: a client at the listener ``fds[2]``; :data:`SEND_FAILED`: the reply's
+    first ``ist[SENT]`` bytes went out).
+
+    ``fds`` is a ``struct pollfd[nfds]`` as int32 pairs ``[fd, events | revents << 16]``;
+    ``msghdr``/``iov``/``control``/``ts`` scratch for ``recvmsg`` and the clocks; ``inbox``
+    the float64 view of ``inbox_bytes`` (``_INBOX`` messages of ``nb`` bytes); the rest the
+    session's state and channel map."""
+    nd = nb // 8
+    cap = inbox_bytes.size
+    fds_p = fds.ctypes.data
+    tsp = ts.ctypes.data
+    msghdr[2] = iov.ctypes.data
+    msghdr[3] = 1
+    msghdr[4] = control.ctypes.data
+    while True:
+        left = max(deadline - _now(_CLOCK_MONOTONIC, ts), 0)  # past: one look, no wait
+        ts[0] = left // 1_000_000_000
+        ts[1] = left % 1_000_000_000
+        for i in range(nfds):
+            fds[2 * i + 1] = _POLLIN
+        r = _ppoll(fds_p, nfds, tsp, 0)
+        if r < 0:  # a signal: Python's handler runs on the way back
+            ist[ARRIVAL] = _now(_CLOCK_MONOTONIC, ts)
+            return FALLBACK
+        if r == 0:
+            if left == 0:
+                return WAITED
+            continue
+        if nfds > 1 and fds[3] >> 16 != 0:
+            return LISTENER
+        if fds[1] >> 16 == 0:
+            continue
+        have = ist[HAVE]
+        iov[0] = inbox_bytes.ctypes.data + have
+        iov[1] = cap - have
+        msghdr[5] = control.size * 8
+        msghdr[6] = 0
+        n = _recvmsg(fds[0], msghdr.ctypes.data, _MSG_DONTWAIT)
+        now = _now(_CLOCK_MONOTONIC, ts)
+        stamp = 0
+        if n > 0 and msghdr[5] >= 32 and control[1] == _SOL_SOCKET + (_SCM_TIMESTAMPNS << 32):
+            stamp = control[2] * 1_000_000_000 + control[3]
+        wall = _now(_CLOCK_REALTIME, ts)
+        ist[ARRIVAL] = arrival_from_stamp(stamp, wall - _now(_CLOCK_MONOTONIC, ts), now,
+                                          ist[T_DEAD])
+        if n <= 0:  # end of stream, reset, nothing after all: the Python path says which
+            return FALLBACK
+        have += n
+        ist[HAVE] = have
+        k = 0
+        while (k + 1) * nb <= have:
+            values = inbox[k * nd:(k + 1) * nd]
+            action = values[0]
+            if action == 3.0:
+                read_ctrl(values, ctrl_code, ctrl_factor, src)
+                if not np.isfinite(src[2]):
+                    break
+                record_update(ist, fst, gaps, src[2], ist[ARRIVAL], True)
+            elif action == 6.0:
+                fill_reply(tx, ext, daq_dest, daq_factor, 0, tx.size)
+                sent = 0
+                while sent < nb:
+                    s = _send(fds[0], tx.ctypes.data + sent, nb - sent, 0)
+                    if s <= 0:
+                        break
+                    sent += s
+                ist[T_DEAD] = _now(_CLOCK_MONOTONIC, ts)
+                if sent < nb:
+                    ist[SENT] = sent
+                    k += 1
+                    _shift(inbox_bytes, k * nb, have, ist)
+                    return SEND_FAILED
+            elif not (action == _IGNORED[0] or action == _IGNORED[1]
+                      or action == _IGNORED[2] or action == _IGNORED[3]):
+                break
+            k += 1
+        _shift(inbox_bytes, k * nb, have, ist)
+        if ist[HAVE] >= nb:
+            return FALLBACK
+
+
+@njit(cache=True, nogil=True)
+def _shift(inbox_bytes: np.ndarray, used: int, have: int, ist: np.ndarray) -> None:
+    """Drop the first ``used`` bytes of the inbox (keep the rest at its front)."""
+    if used:
+        for i in range(have - used):
+            inbox_bytes[i] = inbox_bytes[used + i]
+    ist[HAVE] = have - used
+
+
+class CompiledPath:
+    """The scratch a session's :func:`serve_until` needs, made once per session."""
+
+    def __init__(self, conn_fd: int, listener_fd: int | None) -> None:
+        self.fds = np.zeros(4, np.int32)
+        self.fds[0] = conn_fd
+        self.nfds = 1
+        if listener_fd is not None:
+            self.fds[2] = listener_fd
+            self.nfds = 2
+        self.msghdr = np.zeros(7, np.int64)
+        self.iov = np.zeros(2, np.int64)
+        self.control = np.zeros(8, np.int64)
+        self.ts = np.zeros(2, np.int64)
+
+
+def warmup() -> None:
+    """Compile the kernels on a socket pair (before any clock runs)."""
+    import socket
+
+    a, b = socket.socketpair()
+    try:
+        nb = 16
+        buf = np.zeros(4 * nb, np.uint8)
+        ist = np.zeros(N_STATE, np.int64)
+        path = CompiledPath(b.fileno(), None)
+        a.send(np.array([3.0, 0.0]).tobytes())
+        code = np.zeros(1, np.int64)
+        serve_until(0, path.fds, path.nfds, buf.view(np.float64), buf, nb, path.msghdr,
+                    path.iov, path.control, path.ts, ist, np.zeros(4), np.zeros(MAX_GAPS),
+                    np.zeros(6), code, np.ones(1), np.zeros(2), np.zeros(3), code, np.ones(1))
+        arrival_from_stamp(0, 0, 0, 0)
+        record_update(ist, np.zeros(4), np.zeros(1), 0.0, 0, False)
+        fill_reply(np.zeros(2), np.zeros(3), code, np.ones(1), 0, 2)
+    finally:
+        a.close()
+        b.close()

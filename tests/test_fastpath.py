@@ -1,0 +1,130 @@
+"""The lab server's compiled message path (design §11.9) on a real loopback TCP pair: what it
+answers itself, and that everything else is handed back unconsumed, at the inbox's front.
+
+Messages are built with ``struct`` here, not with the codec; a small map: ctrl = [accel]
+(``src[2]``, factor 1), daq = ext[0..2] with factor 2 (so a reply entry is ext/2)."""
+
+from __future__ import annotations
+
+import socket
+import struct
+import time
+
+import numpy as np
+import pytest
+
+from rtdst.lab.network import fastpath as fp
+from rtdst.lab.network.server import _SO_TIMESTAMPNS
+
+pytestmark = pytest.mark.skipif(not fp.AVAILABLE, reason="the compiled path is Linux's")
+
+ND = 4  # dataSize (float64 per message)
+NB = 8 * ND
+
+
+def msg(action: float, *values: float) -> bytes:
+    v = [action, *values] + [0.0] * (ND - 1 - len(values))
+    return struct.pack(f"<{ND}d", *v)
+
+
+class Side:
+    """The server's end: inbox, scratch and state as a session holds them."""
+
+    def __init__(self, conn: socket.socket, listener: socket.socket | None = None) -> None:
+        conn.setblocking(False)
+        conn.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+        self.conn = conn
+        self.path = fp.CompiledPath(conn.fileno(),
+                                    None if listener is None else listener.fileno())
+        self.inbox = np.zeros(8 * NB, np.uint8)
+        self.ist = np.zeros(fp.N_STATE, np.int64)
+        self.ist[fp.LATE_NS] = 10**9
+        self.fst = np.zeros(4)
+        self.fst[fp.TARGET] = np.nan
+        self.gaps = np.zeros(fp.MAX_GAPS)
+        self.src = np.zeros(6)
+        self.ext = np.array([2.0, 4.0, 6.0])
+        self.tx = np.zeros(ND)
+
+    def serve(self, wait_s: float = 0.05) -> int:
+        p = self.path
+        return fp.serve_until(time.perf_counter_ns() + int(wait_s * 1e9), p.fds, p.nfds,
+                              self.inbox.view(np.float64), self.inbox, NB, p.msghdr, p.iov,
+                              p.control, p.ts, self.ist, self.fst, self.gaps, self.src,
+                              np.array([2]), np.ones(1), self.tx, self.ext,
+                              np.array([0, 1, 2, -1]), np.full(4, 2.0))
+
+    def front(self) -> float:
+        return float(self.inbox[:8].view(np.float64)[0])
+
+
+@pytest.fixture
+def pair():
+    listener = socket.create_server(("127.0.0.1", 0))
+    client = socket.create_connection(listener.getsockname())
+    client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    conn, _ = listener.accept()
+    yield client, Side(conn, listener), listener
+    client.close()
+    conn.close()
+    listener.close()
+
+
+def test_a_step_s_burst_is_answered_in_the_kernel(pair):
+    client, side, _ = pair
+    sent = time.perf_counter_ns()
+    client.sendall(msg(5, 0.0) + msg(3, 1.5) + msg(6))
+    assert side.serve() == fp.WAITED
+    reply = struct.unpack(f"<{ND}d", client.recv(NB, socket.MSG_WAITALL))
+    assert reply == (1.0, 2.0, 3.0, 0.0)  # ext / factor; the ignored entry 0
+    ist = side.ist
+    assert ist[fp.UPDATES] == 1 and ist[fp.HAVE] == 0 and ist[fp.HAS_UPDATE] == 1
+    assert side.fst[fp.TARGET] == 1.5 and side.fst[fp.PREV_TARGET] == 1.5
+    # timed when it came (kernel stamp, on the perf-counter scale: 1 ms either way)
+    assert sent - 1_000_000 <= ist[fp.T_UPDATE] <= sent + 50_000_000
+    assert ist[fp.T_DEAD] >= ist[fp.T_UPDATE]  # the reply went after it
+
+
+def test_a_message_cut_short_waits_for_its_rest(pair):
+    client, side, _ = pair
+    data = msg(3, 2.0) + msg(3, 3.0)
+    client.sendall(data[:NB + 10])
+    assert side.serve(0.02) == fp.WAITED
+    assert side.ist[fp.UPDATES] == 1 and side.ist[fp.HAVE] == 10
+    client.sendall(data[NB + 10:])
+    assert side.serve(0.02) == fp.WAITED
+    assert side.ist[fp.UPDATES] == 2 and side.ist[fp.HAVE] == 0
+    assert side.fst[fp.TARGET] == 3.0 and side.fst[fp.PREV_TARGET] == 2.0
+
+
+@pytest.mark.parametrize("odd", [msg(3.5), msg(42), msg(3, float("nan")), msg(99), msg(7)],
+                         ids=["garbled", "unknown", "nan-command", "die", "single-get"])
+def test_anything_else_is_handed_back_at_the_front(pair, odd):
+    client, side, _ = pair
+    client.sendall(msg(3, 1.0) + odd + msg(3, 2.0))
+    assert side.serve() == fp.FALLBACK
+    assert side.ist[fp.UPDATES] == 1  # the ordinary message before it was handled
+    assert side.ist[fp.HAVE] == 2 * NB  # it and what follows are left, unconsumed
+    assert bytes(side.inbox[:NB]) == odd
+
+
+def test_end_of_stream_and_a_second_client_go_back_to_python(pair):
+    client, side, listener = pair
+    other = socket.create_connection(listener.getsockname())
+    assert side.serve() == fp.LISTENER
+    listener.accept()[0].close()
+    other.close()
+    client.close()
+    assert side.serve() == fp.FALLBACK and side.ist[fp.HAVE] == 0
+
+
+def test_a_late_update_is_counted_as_the_python_path_counts_it(pair):
+    client, side, _ = pair
+    side.ist[fp.LATE_NS] = 5_000_000  # 5 ms
+    client.sendall(msg(3, 1.0))
+    side.serve(0.01)
+    time.sleep(0.02)
+    client.sendall(msg(3, 2.0))
+    side.serve(0.01)
+    assert side.ist[fp.LATE] == 1 and side.ist[fp.N_GAPS] == 1
+    assert 15.0 <= side.gaps[0] <= 60.0  # ms, the 20 ms sleep on this shared machine
