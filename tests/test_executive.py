@@ -49,6 +49,26 @@ def test_exception_at_step_k_stops_with_cause_and_keeps_k_steps() -> None:
     assert aborted == [(37, out.stopped_because)]
 
 
+@pytest.mark.parametrize("fail_at", [None, 5])
+def test_finish_runs_last_still_under_the_loop_s_conditions(fail_at) -> None:
+    """``finish`` (closing the lab) comes after the last step — or after the ramp-down of a
+    stop — and before the garbage collector (and any real-time priority) is given back."""
+    import gc
+
+    events: list[str] = []
+
+    def step(k: int) -> None:
+        if k == fail_at:
+            raise FloatingPointError("NaN")
+
+    ramp = RampDown(lambda k, a: events.append("ramp"), lambda: 1.0, duration=0.002)
+    out = run_realtime(step, 10, 2000.0, ramp=ramp, overrun=TOLERANT,
+                       finish=lambda: events.append(f"finish gc={gc.isenabled()}"))
+    assert events[-1] == "finish gc=False" and events.count(events[-1]) == 1
+    assert ("ramp" in events) == (fail_at is not None) and out.completed == (fail_at is None)
+    assert gc.isenabled()
+
+
 def test_keyboard_interrupt_stops_safely() -> None:
     def step(k: int) -> None:
         if k == 3:

@@ -114,9 +114,9 @@ def run_test(model: SystemModel, motion: Record | Excitation | None = None, *,
             step, test.n_steps, 1.0 / test.dt, realtime=realtime,
             overrun=OverrunPolicy(tc.overrun_periods, tc.max_overruns),
             ramp=test.stop, spin_us=spin_us, rt_priority=rt_priority,
-            watchdog_s=tc.watchdog)
+            watchdog_s=tc.watchdog, finish=test.close)
     finally:
-        test.close()
+        test.close()  # idempotent: closed already unless the loop itself failed
     result = result_of_test(test, outcome)
     attrs = _run_attrs(model, exc, "test")
     attrs.update({"coupling": tc.coupling, "lab": cfg.test.lab,

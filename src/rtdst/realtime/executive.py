@@ -329,13 +329,17 @@ def run_realtime(step_fn: Callable[[int], object], n_steps: int, rate_hz: float,
                  warmup: Callable[[], object] | None = None,
                  spin_us: float = 300.0, lead_periods: float = 2.0,
                  pause_gc: bool = True, rt_priority: int | None = None,
-                 watchdog_s: float | None = None) -> RunOutcome:
+                 watchdog_s: float | None = None,
+                 finish: Callable[[], object] | None = None) -> RunOutcome:
     """Run ``step_fn(0 … n_steps−1)`` at ``rate_hz`` on absolute deadlines (see module doc).
 
     ``warmup()`` runs before the clock starts; ``spin_us`` is the busy-wait before each
     deadline (sleep before that); the first deadline is ``lead_periods`` after the start;
     ``watchdog_s`` (``None``: no watchdog) stops a step, or a ramp command, that has not
-    returned after that many seconds.
+    returned after that many seconds. ``finish()`` (e.g. closing the lab) runs at the end,
+    still under the loop's priority: a network lab hears that the test ended at once, not
+    after the process has gone back to ordinary scheduling (where, on a shared core, it may
+    wait longer than the lab side's watchdog allows).
     """
     if n_steps < 0:
         raise ValueError(f"n_steps must be ≥ 0, got {n_steps}")
@@ -366,6 +370,8 @@ def run_realtime(step_fn: Callable[[int], object], n_steps: int, rate_hz: float,
             loop.reason = f"{loop.reason}; {ramp_note}"
         if loop.aborted and on_abort is not None:
             on_abort(loop.done, loop.reason)
+        if finish is not None:
+            finish()
     return RunOutcome(loop.done, n_steps, loop.reason, float(rate_hz), realtime,
                       compute[:loop.done].copy(), late[:loop.done].copy(), loop.overruns,
                       elapsed, ramp_cmds, loop.error, notes, loop.cause)

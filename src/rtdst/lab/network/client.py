@@ -238,7 +238,7 @@ def ping(url: str, n_floors: int, config: NetworkLabConfig | None = None, *,
     try:
         outcome = run_realtime(lambda k: lab.command(k, 0.0), count, rate_hz,
                                overrun=OverrunPolicy(max_overruns=None), spin_us=spin_us,
-                               rt_priority=rt_priority)
+                               rt_priority=rt_priority, finish=lab.close)
     finally:
         lab.close()
     out = lab.link_timing()

@@ -771,6 +771,7 @@ class _Session:
         spin_ns = int(o.spin_us * 1e3)
         t0 = time.perf_counter_ns()
         start = t0
+        resumed = 0
         deadline = t0 + period
         perf = time.perf_counter_ns
         ist, fst = self.ist, self.fst
@@ -789,8 +790,9 @@ class _Session:
             now = perf()
             if now < deadline:
                 continue
-            if now - deadline > period:
+            if now - deadline > period:  # this process did not run: its own stall
                 self.summary.controller_overruns += 1
+                resumed = now
             deadline += period
             if not ist[HAS_UPDATE]:
                 if now - start > first_ns:
@@ -798,8 +800,11 @@ class _Session:
                                       "(timeout)")
                 self._step(0.0, WAITING)
                 continue
-            gap = now - int(ist[T_DEAD])
-            if gap > budget_ns:  # the lab's own slow replies do not count
+            # the budget runs from the last update, the reply it waited for, or the end of
+            # this process's own last stall (the client could not answer meanwhile: on a
+            # shared core it did not even run), whichever is latest
+            gap = now - max(int(ist[T_DEAD]), resumed)
+            if gap > budget_ns:
                 raise _SessionEnd(
                     f"watchdog: no update for {gap * 1e-6:.1f} ms > budget "
                     f"{o.budget_periods:g} loop periods ({budget_ns * 1e-6:.1f} ms) after "
