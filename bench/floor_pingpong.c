@@ -46,18 +46,25 @@ static int take(int s, char *buf, int n, int flags) {
     return 1;
 }
 
-static int serve(int udp, int flags) {
-    static char buf[3 * MESSAGE], out[MESSAGE];
+/* a socket bound to a free loopback port (TCP: listening); prints the port; -1 on failure */
+static int bound_socket(int udp) {
     struct sockaddr_in a = {0};
     socklen_t len = sizeof a;
-    int one = 1, s = socket(AF_INET, udp ? SOCK_DGRAM : SOCK_STREAM, 0);
+    int s = socket(AF_INET, udp ? SOCK_DGRAM : SOCK_STREAM, 0);
     a.sin_family = AF_INET;
     a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
     if (bind(s, (struct sockaddr *)&a, sizeof a) || getsockname(s, (struct sockaddr *)&a, &len))
-        return perror("bind"), 1;
+        return perror("bind"), -1;
     if (!udp) listen(s, 1);
     printf("%d\n", ntohs(a.sin_port));
     fflush(stdout);
+    return s;
+}
+
+static int serve(int udp, int flags) {
+    static char buf[3 * MESSAGE], out[MESSAGE];
+    int one = 1, s = bound_socket(udp);
+    if (s < 0) return 1;
     if (udp) {
         struct sockaddr_in peer;
         for (;;) {
@@ -77,16 +84,10 @@ static int serve(int udp, int flags) {
 static int simapp(int udp, int flags) {
     static double msg[1 << 16], out[1 << 16];
     int id[11], one = 1;
-    struct sockaddr_in a = {0}, peer;
-    socklen_t len = sizeof a, pl = sizeof peer;
-    int s = socket(AF_INET, udp ? SOCK_DGRAM : SOCK_STREAM, 0);
-    a.sin_family = AF_INET;
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    if (bind(s, (struct sockaddr *)&a, sizeof a) || getsockname(s, (struct sockaddr *)&a, &len))
-        return perror("bind"), 1;
-    if (!udp) listen(s, 1);
-    printf("%d\n", ntohs(a.sin_port));
-    fflush(stdout);
+    struct sockaddr_in peer;
+    socklen_t pl = sizeof peer;
+    int s = bound_socket(udp);
+    if (s < 0) return 1;
     for (;;) { /* one client after another, until killed */
         int c = s, nb;
         if (udp) { /* the one-byte hello and its answer, then the ID datagram */

@@ -10,10 +10,12 @@ client at a time; after it leaves the server waits for the next. Two modes:
   goes on along the last slope ``(a_k − a_{k−1})`` for one more period, then holds
   (predictor). An update more than
   ``late_periods`` after the previous one (or after the reply that it waited for, when that
-  was later) is **late** (counted); none for ``budget_periods`` trips the **dead-man
+  was later) is **late** (counted); none for ``budget_periods`` (counted from the later of
+  those and the end of the server's own last stall) trips the **dead-man
   watchdog**: the server drops the link, ramps its table to zero by
   itself and records why. DAQ requests are answered at once with the latest reading.
-  Between ticks the server sleeps in ``select``; every message is timed by the kernel's
+  Between ticks the server waits for messages (over TCP in the compiled message path of
+  :mod:`~rtdst.lab.network.fastpath`, design §11.9); every message is timed by the kernel's
   receive stamp and everything waiting is taken in before each tick, so neither its own
   ticks nor its own stalls make an update late.
 - **lockstep** (``realtime=False``): one table step per update, no clock — a rehearsal that
