@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from rtdst.lab.network import fastpath as fp
-from rtdst.lab.network.server import _SO_TIMESTAMPNS
+from rtdst.lab.network.server import _ANC, _SO_TIMESTAMPNS
 
 pytestmark = pytest.mark.skipif(not fp.AVAILABLE, reason="the compiled path is Linux's")
 
@@ -64,7 +64,14 @@ def pair():
     client = socket.create_connection(listener.getsockname())
     client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     conn, _ = listener.accept()
-    yield client, Side(conn, listener), listener
+    side = Side(conn, listener)
+    fp.warmup()  # compiled before any timing
+    for _ in range(100):  # Linux turns receive stamping on from a work queue, a bit later
+        client.sendall(b"w")
+        time.sleep(0.005)
+        if conn.recvmsg_into([bytearray(1)], _ANC)[1]:
+            break
+    yield client, side, listener
     client.close()
     conn.close()
     listener.close()
@@ -74,14 +81,16 @@ def test_a_step_s_burst_is_answered_in_the_kernel(pair):
     client, side, _ = pair
     sent = time.perf_counter_ns()
     client.sendall(msg(5, 0.0) + msg(3, 1.5) + msg(6))
+    time.sleep(0.03)  # read 30 ms after it came: the kernel's stamp, not the read, times it
     assert side.serve() == fp.WAITED
     reply = struct.unpack(f"<{ND}d", client.recv(NB, socket.MSG_WAITALL))
     assert reply == (1.0, 2.0, 3.0, 0.0)  # ext / factor; the ignored entry 0
     ist = side.ist
     assert ist[fp.UPDATES] == 1 and ist[fp.HAVE] == 0 and ist[fp.HAS_UPDATE] == 1
     assert side.fst[fp.TARGET] == 1.5 and side.fst[fp.PREV_TARGET] == 1.5
-    # timed when it came (kernel stamp, on the perf-counter scale: 1 ms either way)
-    assert sent - 1_000_000 <= ist[fp.T_UPDATE] <= sent + 50_000_000
+    # timed when it came (kernel stamp on the perf-counter scale: the clocks agree to ~10 µs;
+    # 10 ms for this shared machine's stalls), not when it was read
+    assert sent - 1_000_000 <= ist[fp.T_UPDATE] <= sent + 10_000_000
     assert ist[fp.T_DEAD] >= ist[fp.T_UPDATE]  # the reply went after it
 
 
