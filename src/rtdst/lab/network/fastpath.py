@@ -179,8 +179,7 @@ def serve_until(deadline: int, fds: np.ndarray, nfds: int, inbox: np.ndarray,
         stamp = 0
         if n > 0 and msghdr[5] >= 32 and control[1] == _SOL_SOCKET + (_SCM_TIMESTAMPNS << 32):
             stamp = control[2] * 1_000_000_000 + control[3]
-        wall = _now(_CLOCK_REALTIME, ts)
-        ist[ARRIVAL] = arrival_from_stamp(stamp, wall - _now(_CLOCK_MONOTONIC, ts), now,
+        ist[ARRIVAL] = arrival_from_stamp(stamp, _now(_CLOCK_REALTIME, ts) - now, now,
                                           ist[T_DEAD])
         if n <= 0:  # end of stream, reset, nothing after all: the Python path says which
             return FALLBACK
@@ -209,8 +208,7 @@ def serve_until(deadline: int, fds: np.ndarray, nfds: int, inbox: np.ndarray,
                     k += 1
                     _shift(inbox_bytes, k * nb, have, ist)
                     return SEND_FAILED
-            elif not (action == _IGNORED[0] or action == _IGNORED[1]
-                      or action == _IGNORED[2] or action == _IGNORED[3]):
+            elif action not in _IGNORED:
                 break
             k += 1
         _shift(inbox_bytes, k * nb, have, ist)

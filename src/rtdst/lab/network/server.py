@@ -746,6 +746,7 @@ class _Session:
                 pass
         if fastpath.AVAILABLE and not self.udp and self.opt.realtime:
             self._compiled = CompiledPath(self._sock.fileno(), self._listener.fileno())
+            self._inbox_values = self._inbox_bytes.view(np.float64)  # the kernel's messages
 
     def _run_lockstep(self) -> None:
         self._setup_reader()
@@ -827,10 +828,10 @@ class _Session:
         """Wait until ``until_ns`` in the compiled message path; what it hands back is done
         here as the Python path does it (design §11.9)."""
         p, mp, tx = self._compiled, self.map, self.tx
-        code = serve_until(until_ns, p.fds, p.nfds, self._inbox_bytes.view(np.float64),
-                           self._inbox_bytes, self.sizes.nbytes, p.msghdr, p.iov, p.control,
-                           p.ts, self.ist, self.fst, self.gaps, self.src, mp.ctrl_code,
-                           mp.ctrl_factor, tx.values, self.ext, mp.daq_dest, mp.daq_factor)
+        code = serve_until(until_ns, p.fds, p.nfds, self._inbox_values, self._inbox_bytes,
+                           self.sizes.nbytes, p.msghdr, p.iov, p.control, p.ts, self.ist,
+                           self.fst, self.gaps, self.src, mp.ctrl_code, mp.ctrl_factor,
+                           tx.values, self.ext, mp.daq_dest, mp.daq_factor)
         if code == fastpath.LISTENER:
             self._refuse()
         elif code == fastpath.SEND_FAILED:

@@ -30,6 +30,8 @@ _NSTATE = 8
 COUNT_SLOT, HEAD_SLOT, EXC_SLOT = _COUNT, _HEAD, _EXC
 """Slots another estimator may read (:mod:`~rtdst.realtime.compensation.servo`): pairs
 recorded, the rings' head, the window's mean ``ċ²`` (the excitation gate)."""
+MIN_EXCITATION_SLOT = 4
+"""Slot of ``par`` holding the gate's threshold, the least mean ``ċ²`` that adapts."""
 
 
 @njit(cache=True, nogil=True)
@@ -126,7 +128,7 @@ def adaptive_delay_update(par: np.ndarray, st: np.ndarray, cbuf: np.ndarray,
     gain = st[GAIN_SLOT]
     s_cc, s_cd, s_dd, s_ec, s_ed = _window_sums(tau, gain, dt, window, st, cbuf, abuf)
     st[_EXC] = s_dd / window
-    if s_dd / window < par[4]:
+    if s_dd / window < par[MIN_EXCITATION_SLOT]:
         return tau
     # model m = A c(t − τ): J = [∂m/∂A, ∂m/∂τ] = [c, −A ċ];  Δ = (JᵀJ)⁻¹ Jᵀ e
     if par[6] > 0.5:

@@ -50,6 +50,7 @@ from rtdst.realtime.compensation.delay import (
     EXC_SLOT,
     GAIN_SLOT,
     HEAD_SLOT,
+    MIN_EXCITATION_SLOT,
     lagrange4_weights,
 )
 from rtdst.realtime.inverse import DiscreteFilter, InverseFilter, filter_step
@@ -182,7 +183,7 @@ def servo_update(sv, est_par, est_state, cbuf, achieved: float, tau: float) -> N
     leak = 1.0 - par[_LEAK]
     st[BETA1] *= leak
     st[BETA2] *= leak
-    if est_state[EXC_SLOT] < est_par[4]:
+    if est_state[EXC_SLOT] < est_par[MIN_EXCITATION_SLOT]:
         return  # the delay estimator's excitation gate: hold
     a11 = st[_S11] * (1.0 + par[_RIDGE])
     a22 = st[_S22] * (1.0 + par[_RIDGE])
