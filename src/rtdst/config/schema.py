@@ -366,6 +366,9 @@ class ModelCompensation(_Section):
     servo_limit: Annotated[float, Field(gt=0.0, le=10.0)] = 2.0
     servo_leak: Annotated[float, Field(ge=0.0, le=10.0)] = 0.02
     servo_band: Frequency = 3.0
+    drift_gain: Annotated[float, Field(ge=0.0, le=10.0)] = 0.0
+    drift_band: Frequency = 1.0
+    drift_limit: Annotated[float, Field(gt=0.0, le=1.0)] = 0.05
 
 
 class TableForcePath(_Section):

@@ -49,6 +49,7 @@ from rtdst.realtime.compensation.delay import (
     AdaptiveDelayEstimator,
     adaptive_delay_update,
 )
+from rtdst.realtime.compensation.drift import DriftLoop, drift_step
 from rtdst.realtime.compensation.disturbance import (
     DisturbanceObserver,
     observer_predict,
@@ -92,7 +93,7 @@ def make_model_kernel(soil_step):
     def model_kernel(k, desired, achieved, sent, arrays):
         (diag, par, ug, g, soil_arrays, state, u_now, lag, scratch, ua, ub, y, fit, hist,
          iphi, ig0, ig1, ic, idv, ist, gphi, gg0, gg1, gc, gdv, gst, est_par, est_state, cbuf,
-         abuf, obs, ost, cmd, rsos, rstate, rscratch, csi, servo) = arrays
+         abuf, obs, ost, cmd, rsos, rstate, rscratch, csi, servo, drift) = arrays
         dt = par[_DT]
         p = int(par[_PLAT])
         kgrp = int(par[_KGRP])
@@ -131,6 +132,8 @@ def make_model_kernel(soil_step):
             rscratch[i, 1] = rstate[i, 1]
         before = ug[k, p] + lag[p, 0] + cmd[3]
         value = before
+        # the table's error against the target at t_k, in the specimen's band (§12.10)
+        low = drift_step(drift, before, achieved, k == 0)
         # the yielding specimen's pull on the table: its shadow to t_k under the measured
         # table acceleration, then over the horizon under the target
         pull = 0.0
@@ -166,7 +169,7 @@ def make_model_kernel(soil_step):
         # what the model does not predict — the yielding specimen's pull fed forward, and
         # what the observer still sees — predicted over the same horizon and taken off
         # through the inverse that leaves the high-pass alone
-        correction = pull_before + frac * (pull - pull_before)
+        correction = pull_before + frac * (pull - pull_before) - low
         if par[_OBS] != 0.0:
             # the observer's model runs with the outer loop's delay and gain, so it sees only
             # what neither explains (else it would undo the outer loop's correction), and
@@ -176,7 +179,7 @@ def make_model_kernel(soil_step):
             observer_step(obs, sent - servo[1][CORR], achieved - pull_now,
                           (diag[_D_DELAY] - par[_TAUF]) / dt, diag[_D_GAIN], k == 0)
             correction += observer_predict(obs, ahead)
-        if par[_OBS] != 0.0 or par[_CSI] != 0.0:
+        if par[_OBS] != 0.0 or par[_CSI] != 0.0 or drift[0][0] != 0.0:
             command -= filter_step(gphi, gg0, gg1, gc, gdv, ost, correction, k == 0)
         # the servo re-tuned on the whole input of the inverse (design §12.9)
         command += servo_correct(servo, diag[_D_INPUT] - correction, k == 0)
@@ -283,6 +286,11 @@ class ModelCompensator(Compensator):
             if s.servo_adaptation and context.settings.adaptive_delay and tm.poles else None
         servo = (self.servo.new_arrays(ring) if self.servo is not None
                  else ServoAdaptation.idle_arrays(dt, ring))
+        peak = float(np.abs(exc.platform[:, context.platform]).max()) \
+            if exc.platform.size else 0.0
+        self.drift = DriftLoop.design(dt, s.drift_gain, s.drift_band,
+                                      max(s.drift_limit * peak, 1e-9)) \
+            if s.drift_gain > 0.0 else None
         self.arrays = (diag, par, np.ascontiguousarray(exc.platform),
                        np.ascontiguousarray(exc.soil), soil.arrays, live["state"],
                        live["u_now"], live["lag"], soil.new_state(), np.zeros(soil.n_in),
@@ -293,7 +301,9 @@ class ModelCompensator(Compensator):
                        q.d, q.new_state(), plain.phi, plain.g0, plain.g1, plain.c, plain.d,
                        plain.new_state(), est.par, est.state, est.cbuf, est.abuf, obs,
                        plain.new_state(), live["cmd"], context.rocking.sos,
-                       live["rock_state"], context.rocking.new_state(), csi, servo)
+                       live["rock_state"], context.rocking.new_state(), csi, servo,
+                       self.drift.new_arrays() if self.drift is not None
+                       else DriftLoop.idle_arrays(dt))
         self.kernel = make_model_kernel(soil.kernels.step)
 
 
