@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/bench_test_loop.py [--json bench/results/test_loop.json]
         [--duration 31.2] [--rates 1024 2048 4096] [--modes 60 200 500 1000 2000]
-        [--rt-priority 50] [--compensation polynomial]
+        [--rt-priority 50] [--compensation polynomial] [--set key=value ...]
 
 1. Per-step compute of everything in the loop — virtual lab (servo, delay, CSI, noise),
    rocking correction, S2's Newmark–Newton step, coupling forces, the soil's FOH step,
@@ -26,6 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _common import machine, write_json
+from bench_tracking import _parse_set
 from rtdst.config import paper_config, with_overrides
 from rtdst.workflow import build, excitation_for, run_test
 
@@ -78,11 +79,15 @@ def main() -> None:
     parser.add_argument("--no-compute", action="store_true", help="real-time runs only")
     parser.add_argument("--compensation", default=None,
                         help="test.compensation.method (default: the configuration's)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="KEY=VALUE",
+                        help="configuration override (repeatable, as on bench_tracking.py)")
     args = parser.parse_args()
     over: dict[str, object] = {"ground_motion.duration": args.duration} if args.duration \
         else {}
     if args.compensation:
         over["test.compensation.method"] = args.compensation
+    over.update(_parse_set(args.overrides))
     out: dict[str, object] = {"machine": machine(), "overrides": over}
 
     cfg = with_overrides(paper_config(), over)

@@ -41,14 +41,18 @@ class DriftLoop:
     limit: float
 
     @classmethod
-    def design(cls, dt: float, gain: float, band: float, limit: float) -> DriftLoop:
-        if not gain >= 0.0 or not band > 0.0 or not limit > 0.0:
-            raise ValueError(f"drift loop: gain must be ≥ 0, band and limit > 0; got gain "
-                             f"{gain}, band {band} Hz, limit {limit} m/s²")
+    def design(cls, dt: float, gain: float, band: float, limit: float,
+               rolloff: float = 0.0) -> DriftLoop:
+        if not gain >= 0.0 or not band > 0.0 or not limit > 0.0 or not rolloff >= 0.0:
+            raise ValueError(f"drift loop: gain and rolloff must be ≥ 0, band and limit > 0;"
+                             f" got gain {gain}, band {band} Hz, limit {limit} m/s², "
+                             f"rolloff {rolloff} Hz")
         w = 2.0 * math.pi * band
-        return cls(float(gain), DiscreteFilter.from_transfer(np.array([w]),
-                                                             np.array([1.0, w]), dt),
-                   float(limit))
+        num, den = np.array([w]), np.array([1.0, w])
+        if rolloff > 0.0:
+            wr = 2.0 * math.pi * rolloff
+            num, den = num * wr, np.polymul(den, [1.0, wr])
+        return cls(float(gain), DiscreteFilter.from_transfer(num, den, dt), float(limit))
 
     def new_arrays(self) -> tuple:
         """``(par, low-pass matrices…, its state)`` at rest, for :func:`drift_step`."""

@@ -289,7 +289,7 @@ class ModelCompensator(Compensator):
         peak = float(np.abs(exc.platform[:, context.platform]).max()) \
             if exc.platform.size else 0.0
         self.drift = DriftLoop.design(dt, s.drift_gain, s.drift_band,
-                                      max(s.drift_limit * peak, 1e-9)) \
+                                      max(s.drift_limit * peak, 1e-9), s.drift_rolloff) \
             if s.drift_gain > 0.0 else None
         self.arrays = (diag, par, np.ascontiguousarray(exc.platform),
                        np.ascontiguousarray(exc.soil), soil.arrays, live["state"],
