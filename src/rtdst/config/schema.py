@@ -345,7 +345,10 @@ class ModelCompensation(_Section):
     taken as the servo): a second-order correction of the inverse fitted to the achieved
     acceleration above ``servo_band`` Hz with forgetting time ``servo_window`` s,
     integrated over ``servo_time`` s, its coefficients within ``±servo_limit`` and leaking
-    toward the identified model at ``servo_leak`` per s.
+    toward the identified model at ``servo_leak`` per s. ``drift_gain`` (0 = off) feeds the
+    table's error against the target back through ``drift_band`` Hz (first order; a second
+    pole at ``drift_rolloff`` Hz, 0 = none), the correction within ``drift_limit`` times the
+    record's peak (design §12.10).
     """
 
     lowpass: Annotated[float, Field(gt=0.0, le=1000.0)] = 100.0

@@ -31,7 +31,10 @@ What the model and the outer loop still miss — a yielding specimen's force, de
 is predicted over the same horizon and ``Q₁`` of the prediction taken off the command: the
 specimen's pull fed forward from its nominal model
 (:mod:`~rtdst.realtime.compensation.interaction`), and what is left as the disturbance
-observer of :mod:`~rtdst.realtime.compensation.disturbance` sees it.
+observer of :mod:`~rtdst.realtime.compensation.disturbance` sees it. What all of these
+leave in the specimen's own band (below ~1 Hz) can be fed back from the table's measured
+error against the target (:mod:`~rtdst.realtime.compensation.drift`, ``drift_gain``, off by
+default; design §12.10).
 """
 
 from __future__ import annotations
@@ -49,12 +52,12 @@ from rtdst.realtime.compensation.delay import (
     AdaptiveDelayEstimator,
     adaptive_delay_update,
 )
-from rtdst.realtime.compensation.drift import DriftLoop, drift_step
 from rtdst.realtime.compensation.disturbance import (
     DisturbanceObserver,
     observer_predict,
     observer_step,
 )
+from rtdst.realtime.compensation.drift import DriftLoop, drift_step
 from rtdst.realtime.compensation.interaction import (
     InteractionFeedForward,
     interaction_advance,
