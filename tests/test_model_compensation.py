@@ -107,10 +107,13 @@ def test_model_method_needs_a_table_model():
         run_test(build(cfg))
 
 
-def test_model_kernel_does_not_allocate():
-    """The loop step with the model compensator (soil prediction + inverse) allocates
-    nothing: numba's allocation count after 10 and after 1000 steps is the same."""
-    cfg = _config(**{"ground_motion.duration": 2.0})
+@pytest.mark.parametrize("drift_gain", [0.0, 3.0])
+def test_model_kernel_does_not_allocate(drift_gain):
+    """The loop step with the model compensator (soil prediction + inverse; and with the
+    drift loop of design §12.10) allocates nothing: numba's allocation count after 10 and
+    after 1000 steps is the same."""
+    cfg = _config(**{"ground_motion.duration": 2.0,
+                     "test.compensation.model.drift_gain": drift_gain})
     model = build(cfg)
     exc = excitation_for(model)
     lab = VirtualLab.ideal(specimen_for(cfg, model.building("S1")))
