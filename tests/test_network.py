@@ -446,6 +446,43 @@ def test_late_update_inside_the_budget_goes_on_beyond_it_the_watchdog_ramps_down
     assert json.loads(tripped.attrs["watchdog"])[0]["reason"].startswith("watchdog")
 
 
+def test_the_compiled_controller_steps_the_lab_as_lab_command_does(realtime, slow):
+    """With the virtual lab over TCP in real time the whole controller loop is one kernel
+    (design §11.9). Its record, replayed command by command through a fresh lab of the same
+    configuration — ``Lab.command`` with its limit check for every tick, ``safe_command`` for
+    the ramp-down — gives every reading again to round-off (the virtual lab is deterministic,
+    its noise seeded): the kernel checks, steps and records the lab as the Python loop
+    does."""
+    from rtdst.lab.cli import _physical
+    from rtdst.lab.factory import lab_from_config, table_limits
+    from simapp_peer import paced_client
+
+    before = _session_count(realtime)
+    paced_client(HOST, realtime.port, 128.0, 48)
+    rec = _wait_new_record(realtime, before)
+    assert rec.attrs["controller"] == "compiled" and rec.attrs["completed"] == 1
+    cfg = load_config(slow)
+    building = _physical(cfg)
+    lab = lab_from_config(cfg, building)
+    n = building.n
+    lab.open(LabSetup(0.5 / cfg.analysis.rate_hz, n, None, table_limits(cfg), building.name))
+    phase = rec["phase"].values
+    readings = np.column_stack([rec["floor_acceleration"].values,
+                                rec["table_acceleration"].values,
+                                rec["table_displacement"].values,
+                                rec["table_velocity"].values,
+                                rec["floor_displacement"].values,
+                                rec["storey_shear"].values])
+    assert len(phase) > 100 and set(phase) >= {1, 3}
+    for k, c in enumerate(rec["table_command"].values):
+        (lab.safe_command if phase[k] == 3 else lab.command)(k, float(c))
+        again = np.concatenate([lab.measure().buffer, lab.storey_shear])
+        np.testing.assert_allclose(again, readings[k], rtol=1e-12, atol=1e-12,
+                                   err_msg=f"tick {k}")
+    lab.close()
+    assert np.all(np.diff(rec["time"].values) == pytest.approx(0.5 / 128.0))
+
+
 def test_killed_client_process_the_server_ramps_down_and_keeps_its_record(realtime):
     before = _session_count(realtime)
     client = subprocess.Popen([sys.executable, str(PEER), HOST, str(realtime.port), "128",

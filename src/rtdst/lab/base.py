@@ -358,6 +358,13 @@ class Lab(ABC):
     def measure(self) -> Measurement:
         """The measurement of the last commanded step (the lab's buffer: copy to keep)."""
 
+    def advanced_to(self, step: int) -> None:
+        """Steps up to ``step`` were commanded by a compiled loop through this lab's own
+        kernel, with :meth:`command`'s limit check in it (the lab server's controller, design
+        §11.9): the bookkeeping of :meth:`command`."""
+        self._require_open()
+        self._step = step
+
     def close(self) -> None:
         """Release the laboratory (idempotent)."""
         if self.setup is not None:

@@ -285,6 +285,7 @@ _NPAR = 8
 # sc (scalar state) slots
 _HEAD, _UPREV, _AT, _VT, _XT, _STARTED, _ITER, _AS, _ROCK = range(9)
 _NSC = 9
+DT_SLOT, ROCK_SLOT = _DT, _ROCK  # for a compiled caller (rtdst.lab.network.controller)
 # sst rows (length n1 = n + off; DOF 0 is the table tracking error e when off = 1):
 #   x, v, a, plastic, shear (plastic/shear use the last n entries)
 # wvec rows: drift, shear, tangent, p_trial, force, resid, dq, x_new, a_new, v_new
@@ -710,6 +711,19 @@ class VirtualLab(Lab):
     def servo_output(self) -> float:
         """``a_s`` of the last step: what the table would do without CSI."""
         return float(self._buf.sc[_AS])
+
+    @property
+    def controller_args(self) -> tuple[VirtualLabArrays, np.ndarray, np.ndarray, np.ndarray]:
+        """``(arrays, limits, reference, storey shears)`` for a compiled loop that commands
+        this lab itself (:meth:`advanced_to` after it)."""
+        self._require_open()
+        return self._buf, self._limits, self._ref, self._shear
+
+    def advanced_to(self, step: int) -> None:
+        super().advanced_to(step)
+        self.iterations = int(self._buf.sc[_ITER])
+        self._meas.step = step
+        self.truth.step = step
 
     @property
     def kernel_args(self) -> tuple[VirtualLabArrays]:

@@ -33,10 +33,11 @@ from rtdst.lab.network.channels import fill_daq, read_ctrl
 #: the compiled path can run here
 AVAILABLE = sys.platform == "linux" and struct.calcsize("P") == 8
 
-# int64 session state shared by the Python path and the kernel
+# int64 session state shared by the Python path and the kernels: the messages', then the
+# controller's (rtdst.lab.network.controller)
 (HAVE, HAS_UPDATE, T_DEAD, T_UPDATE, UPDATES, LATE, TICKS_SINCE_UPDATE, N_GAPS, LATE_NS, ARRIVAL,
- SENT) = range(11)
-N_STATE = 11
+ SENT, TICK, DEADLINE, RESUMED, T_START, OVERRUNS, LAB_CODE, GAP) = range(18)
+N_STATE = 18
 # float64 session state
 TARGET, PREV_TARGET, START, COMMAND = range(4)
 MAX_GAPS = 1000  # late gaps kept (ms)
@@ -47,7 +48,7 @@ WAITED, FALLBACK, LISTENER, SEND_FAILED = 0, 1, 2, 3
 _SOL_SOCKET, _SCM_TIMESTAMPNS = 1, 35
 _POLLIN = 1
 _MSG_DONTWAIT = 0x40
-_CLOCK_REALTIME, _CLOCK_MONOTONIC = 0, 1
+_CLOCK_REALTIME, CLOCK_MONOTONIC = 0, 1
 _IGNORED = (1.0, 2.0, 4.0, 5.0)  # open, setup, execute, commitState: nothing to do
 
 
@@ -121,7 +122,8 @@ def fill_reply(tx: np.ndarray, ext: np.ndarray, dest: np.ndarray, factor: np.nda
 # the kernels that call libc hold ctypes function pointers: numba cannot cache them on disk,
 # they are compiled when the server starts (fastpath.warmup, before it listens)
 @njit(nogil=True)
-def _now(clock: int, ts: np.ndarray) -> int:
+def now_ns(clock: int, ts: np.ndarray) -> int:
+    """``clock_gettime(clock)`` in ns (``ts`` a 2-slot int64 scratch)."""
     _clock_gettime(clock, ts.ctypes.data)
     return ts[0] * 1_000_000_000 + ts[1]
 
@@ -152,14 +154,14 @@ def serve_until(deadline: int, fds: np.ndarray, nfds: int, inbox: np.ndarray,
     msghdr[3] = 1
     msghdr[4] = control.ctypes.data
     while True:
-        left = max(deadline - _now(_CLOCK_MONOTONIC, ts), 0)  # past: one look, no wait
+        left = max(deadline - now_ns(CLOCK_MONOTONIC, ts), 0)  # past: one look, no wait
         ts[0] = left // 1_000_000_000
         ts[1] = left % 1_000_000_000
         for i in range(nfds):
             fds[2 * i + 1] = _POLLIN
         r = _ppoll(fds_p, nfds, tsp, 0)
         if r < 0:  # a signal: Python's handler runs on the way back
-            ist[ARRIVAL] = _now(_CLOCK_MONOTONIC, ts)
+            ist[ARRIVAL] = now_ns(CLOCK_MONOTONIC, ts)
             return FALLBACK
         if r == 0:
             if left == 0:
@@ -175,11 +177,11 @@ def serve_until(deadline: int, fds: np.ndarray, nfds: int, inbox: np.ndarray,
         msghdr[5] = control.size * 8
         msghdr[6] = 0
         n = _recvmsg(fds[0], msghdr.ctypes.data, _MSG_DONTWAIT)
-        now = _now(_CLOCK_MONOTONIC, ts)
+        now = now_ns(CLOCK_MONOTONIC, ts)
         stamp = 0
         if n > 0 and msghdr[5] >= 32 and control[1] == _SOL_SOCKET + (_SCM_TIMESTAMPNS << 32):
             stamp = control[2] * 1_000_000_000 + control[3]
-        ist[ARRIVAL] = arrival_from_stamp(stamp, _now(_CLOCK_REALTIME, ts) - now, now,
+        ist[ARRIVAL] = arrival_from_stamp(stamp, now_ns(_CLOCK_REALTIME, ts) - now, now,
                                           ist[T_DEAD])
         if n <= 0:  # end of stream, reset, nothing after all: the Python path says which
             return FALLBACK
@@ -202,7 +204,7 @@ def serve_until(deadline: int, fds: np.ndarray, nfds: int, inbox: np.ndarray,
                     if s <= 0:
                         break
                     sent += s
-                ist[T_DEAD] = _now(_CLOCK_MONOTONIC, ts)
+                ist[T_DEAD] = now_ns(CLOCK_MONOTONIC, ts)
                 if sent < nb:
                     ist[SENT] = sent
                     k += 1

@@ -45,27 +45,35 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
-from numba import njit
 
+from rtdst import status
 from rtdst.interrupts import deferred_signals
-from rtdst.lab.base import Lab, LabError, LabSetup, TableLimits
-from rtdst.lab.network import channels, fastpath
+from rtdst.lab.base import Lab, LabError, LabSetup, LimitExceeded, TableLimits
+from rtdst.lab.network import channels, controller, fastpath
 from rtdst.lab.network.channels import ChannelMap
+from rtdst.lab.network.controller import (
+    CORRECTOR,
+    RAMP,
+    control_virtual,
+    controller_tick,
+    record_row,
+    take_readings,
+)
 from rtdst.lab.network.fastpath import (
     ARRIVAL,
     COMMAND,
-    HAS_UPDATE,
+    GAP,
     HAVE,
+    LAB_CODE,
     LATE,
     LATE_NS,
     MAX_GAPS,
     N_GAPS,
-    PREV_TARGET,
+    OVERRUNS,
     SENT,
-    START,
     T_DEAD,
     TARGET,
-    TICKS_SINCE_UPDATE,
+    TICK,
     UPDATES,
     CompiledPath,
     arrival_from_stamp,
@@ -85,9 +93,9 @@ from rtdst.lab.network.simapp import (
     ProtocolError,
     Sizes,
 )
+from rtdst.lab.virtual import VirtualLab
 from rtdst.realtime.executive import paused_gc, prefaulted, ramp_values, realtime_priority
 
-WAITING, CORRECTOR, PREDICTOR, RAMP = 0, 1, 2, 3
 PHASES = "0 waiting for the first update, 1 corrector, 2 predictor (update late), 3 ramp-down"
 _BLOCK = 1 << 16  # record rows per block
 _INBOX = 64  # TCP: messages one read can take in
@@ -197,46 +205,39 @@ def bind_warning(host: str, allow: tuple[str, ...]) -> str | None:
 
 
 class _Record:
-    """Rows of one session in preallocated, pre-faulted blocks."""
+    """Rows of one session in preallocated blocks: the first pre-faulted, each next one
+    mapped while the one before fills, a page per row (:func:`~rtdst.lab.network.controller.
+    record_row`), so that no tick maps a block (up to 512 values a row)."""
 
     def __init__(self, width: int) -> None:
         self.width = width
         self.blocks = [prefaulted(_BLOCK, width)]
-        self.n = 0
+        self.pos = np.zeros(2, np.int64)  # rows, spare's touched values
+        self.spare = np.empty((_BLOCK, width))
+        self.spare_flat = self.spare.reshape(-1)
+
+    @property
+    def n(self) -> int:
+        return int(self.pos[0])
 
     def add(self, t: float, target: float, command: float, phase: int,
             readings: np.ndarray) -> None:
         """One row ``[t, target, command, phase, readings…]``."""
-        i = self.n % _BLOCK
-        if i == 0 and self.n:
-            self.blocks.append(prefaulted(_BLOCK, self.width))
-        self.n += 1
-        _write_row(self.blocks[-1], i, t, target, command, float(phase), readings)
+        if record_row(self.blocks[-1], self.pos, self.spare_flat, t, target, command, phase,
+                      readings):
+            self.next_block()
+
+    def next_block(self) -> None:
+        """The current block is full: the spare is next."""
+        self.blocks.append(self.spare)
+        self.spare = np.empty((_BLOCK, self.width))
+        self.spare_flat = self.spare.reshape(-1)
+        self.pos[1] = 0
 
     def array(self) -> np.ndarray:
         if not self.n:
             return np.zeros((0, self.width))
         return np.concatenate(self.blocks)[:self.n]
-
-
-@njit(cache=True, nogil=True)
-def _write_row(block, i, t, target, command, phase, readings) -> None:
-    block[i, 0] = t
-    block[i, 1] = target
-    block[i, 2] = command
-    block[i, 3] = phase
-    for j in range(block.shape[1] - 4):
-        block[i, 4 + j] = readings[j]
-
-
-@njit(cache=True, nogil=True)
-def _take_readings(ext, buffer, shear, t) -> None:
-    """``ext = [measurement buffer, storey shears (if any), t]``."""
-    for i in range(buffer.size):
-        ext[i] = buffer[i]
-    for i in range(shear.size):
-        ext[buffer.size + i] = shear[i]
-    ext[ext.size - 1] = t
 
 
 @dataclass
@@ -252,6 +253,7 @@ class SessionSummary:
     late_gaps_ms: list[float] = field(default_factory=list)
     watchdog: list[dict[str, object]] = field(default_factory=list)
     controller_overruns: int = 0
+    controller: str = ""  # "compiled" (the whole loop, design §11.9) or "python"
     scheduling: str = ""
     sizes: str = ""
     record: Path | None = None
@@ -319,10 +321,16 @@ class LabServer:
             lab = self.make_lab()
             lab.warmup()
             channels.warmup()
+            controller.warmup()
             if fastpath.AVAILABLE:
                 fastpath.warmup()
-            _write_row(np.zeros((1, 5)), 0, 0.0, 0.0, 0.0, 0.0, np.zeros(1))
-            _take_readings(np.zeros(3), np.zeros(1), np.zeros(1), 0.0)
+                if self._compiled_controller(lab):
+                    lab.open(self.lab_setup())
+                    try:
+                        arrays, limits, _, shear = lab.controller_args
+                        controller.warmup_virtual(arrays, limits, shear, self.map.ext_size)
+                    finally:
+                        lab.close()
             self.scheduling = claim_scheduling(self.opt.cpu, self.opt.rt_priority)
             self.log(f"scheduling: {self.scheduling}")
             self._lab = lab
@@ -352,6 +360,19 @@ class LabServer:
         finally:
             self.close()
         return self.sessions
+
+    def lab_setup(self) -> LabSetup:
+        """The setup every session opens the lab with (the controller's step in real time)."""
+        o = self.opt
+        return LabSetup(o.loop_dt / (o.factor if o.realtime else 1), self.map.n_floors, None,
+                        self.limits, self.building)
+
+    def _compiled_controller(self, lab: Lab) -> bool:
+        """Whether sessions run the whole controller loop compiled (design §11.9): the
+        virtual lab itself (not a subclass, which may step differently) in real time over
+        TCP."""
+        o = self.opt
+        return fastpath.AVAILABLE and type(lab) is VirtualLab and o.realtime and not o.udp
 
     def _allowed(self, host: str) -> bool:
         return not self.opt.allow or host in self.opt.allow
@@ -435,8 +456,8 @@ class LabServer:
             "stopped_because": sm.stopped_because, "completed": int(sm.completed),
             "updates": sm.updates, "late_updates": sm.late_updates,
             "late_gaps_ms": json.dumps(sm.late_gaps_ms), "watchdog": json.dumps(sm.watchdog),
-            "controller_overruns": sm.controller_overruns, "scheduling": sm.scheduling,
-            "sizes": sm.sizes,
+            "controller_overruns": sm.controller_overruns, "controller": sm.controller,
+            "scheduling": sm.scheduling, "sizes": sm.sizes,
             "config": self.config_toml,
         })
         stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S.%f")
@@ -456,7 +477,6 @@ class _Session:
         self.ext = np.zeros(self.map.ext_size)
         self.src = np.zeros(6)
         self.rec = _Record(7 + 3 * n)  # time, target, command, phase, readings
-        self.tick = 0
         # the session's state, shared with the compiled message path (fastpath's slots)
         self.ist = np.zeros(fastpath.N_STATE, np.int64)
         self.ist[LATE_NS] = int(self.opt.late_periods * self.opt.loop_dt * 1e9)
@@ -464,6 +484,7 @@ class _Session:
         self.fst[TARGET] = math.nan
         self.gaps = np.zeros(MAX_GAPS)
         self._compiled: CompiledPath | None = None
+        self._controlled = False  # the whole controller loop compiled (design §11.9)
         self._shear = hasattr(type(lab), "storey_shear")
         self._no_shear = np.zeros(0)
 
@@ -499,10 +520,16 @@ class _Session:
                     f" after {got} of {nbytes} bytes (short message)" if got else ""))
             got += n
 
+    @property
+    def tick(self) -> int:
+        """Controller ticks so far (the next command's step)."""
+        return int(self.ist[TICK])
+
     def sync_summary(self) -> None:
-        """Updates, late updates and their gaps into the summary."""
+        """Updates, late updates and their gaps, the controller's overruns into the summary."""
         sm, ist = self.summary, self.ist
         sm.updates, sm.late_updates = int(ist[UPDATES]), int(ist[LATE])
+        sm.controller_overruns = int(ist[OVERRUNS])
         sm.late_gaps_ms = [float(g) for g in self.gaps[:ist[N_GAPS]]]
 
     def _stranger(self, peer, nbytes: int) -> None:
@@ -524,9 +551,7 @@ class _Session:
                 self.srv.interrupted = True
                 return
             try:
-                self.lab.open(LabSetup(o.loop_dt / (o.factor if o.realtime else 1),
-                                       self.map.n_floors, None, self.srv.limits,
-                                       self.srv.building))
+                self.lab.open(self.srv.lab_setup())
             except (LabError, ValueError) as exc:
                 sm.stopped_because = f"the lab could not be opened: {exc}"
                 self.srv.log(f"client {sm.client}: {sm.stopped_because}")
@@ -715,10 +740,10 @@ class _Session:
             lab.command(self.tick, command)
         self.fst[COMMAND] = command
         t = self._lab_time()
-        _take_readings(self.ext, lab.measure().buffer,
-                       lab.storey_shear if self._shear else self._no_shear, t)
+        take_readings(self.ext, lab.measure().buffer,
+                      lab.storey_shear if self._shear else self._no_shear, t)
+        self.ist[TICK] += 1
         self.rec.add(t, self.fst[TARGET], command, phase, self.ext)
-        self.tick += 1
 
     def _lab_time(self) -> float:
         dt = self.opt.loop_dt / (self.opt.factor if self.opt.realtime else 1)
@@ -747,6 +772,7 @@ class _Session:
         if fastpath.AVAILABLE and not self.udp and self.opt.realtime:
             self._compiled = CompiledPath(self._sock.fileno(), self._listener.fileno())
             self._inbox_values = self._inbox_bytes.view(np.float64)  # the kernel's messages
+            self._controlled = self.srv._compiled_controller(self.lab)
 
     def _run_lockstep(self) -> None:
         self._setup_reader()
@@ -764,25 +790,27 @@ class _Session:
         wait — over TCP by the compiled path, :meth:`_serve`) or the next tick is ``spin_us``
         away, then spins. Before each tick it takes in whatever has arrived, so that an
         update that came while this process was not running (a tick, a stall of its own) is
-        never judged missing."""
+        never judged missing. The tick itself is :func:`~rtdst.lab.network.controller.
+        controller_tick`; with the virtual lab over TCP the whole loop is compiled
+        (:meth:`_run_compiled`)."""
         self._setup_reader()
         o = self.opt
-        nper = o.factor
-        period = int(o.loop_dt / nper * 1e9)
-        budget_ns = int(o.budget_periods * o.loop_dt * 1e9)
-        first_ns = int(o.timeout_s * 1e9)
-        spin_ns = int(o.spin_us * 1e3)
-        t0 = time.perf_counter_ns()
-        start = t0
-        resumed = 0
-        deadline = t0 + period
+        ctl = controller.parameters(
+            int(o.loop_dt / o.factor * 1e9), int(o.budget_periods * o.loop_dt * 1e9),
+            int(o.timeout_s * 1e9), int(o.spin_us * 1e3), o.factor,
+            self.map.carries_rocking and self.lab.applies_rocking)
+        controller.start(self.ist, ctl, time.perf_counter_ns())
+        self.summary.controller = "compiled" if self._controlled else "python"
+        if self._controlled:
+            self._run_compiled(ctl)
+        spin_ns = int(ctl[controller.SPIN])
         perf = time.perf_counter_ns
         ist, fst = self.ist, self.fst
         while True:
-            left = deadline - perf()
+            left = ist[controller.DEADLINE] - perf()
             if left > spin_ns:
                 if self._compiled is not None:
-                    self._serve(deadline - spin_ns)
+                    self._serve(int(ist[controller.DEADLINE]) - spin_ns)
                 else:
                     self._wait((left - spin_ns) * 1e-9)
                 continue
@@ -791,51 +819,68 @@ class _Session:
             else:
                 self._drain()
             now = perf()
-            if now < deadline:
+            if now < ist[controller.DEADLINE]:
                 continue
-            if now - deadline > period:  # this process did not run: its own stall
-                self.summary.controller_overruns += 1
-                resumed = now
-            deadline += period
-            if not ist[HAS_UPDATE]:
-                if now - start > first_ns:
-                    raise _SessionEnd(f"watchdog: no first update within {o.timeout_s:g} s "
-                                      "(timeout)")
-                self._step(0.0, WAITING)
-                continue
-            # the budget runs from the last update, the reply it waited for, or the end of
-            # this process's own last stall (the client could not answer meanwhile: on a
-            # shared core it did not even run), whichever is latest
-            gap = now - max(int(ist[T_DEAD]), resumed)
-            if gap > budget_ns:
-                raise _SessionEnd(
-                    f"watchdog: no update for {gap * 1e-6:.1f} ms > budget "
-                    f"{o.budget_periods:g} loop periods ({budget_ns * 1e-6:.1f} ms) after "
-                    f"update {int(ist[UPDATES])}")
-            ist[TICKS_SINCE_UPDATE] += 1
-            m = int(ist[TICKS_SINCE_UPDATE])
-            target, begin = fst[TARGET], fst[START]
-            if m <= nper:  # corrector: from where the table is to the new target
-                c = begin + (m / nper) * (target - begin)
-                phase = CORRECTOR
-            else:  # predictor: on along the last slope for one more period, then hold
-                ahead = min(m - nper, nper) / nper
-                c = target + ahead * (target - fst[PREV_TARGET])
-                phase = PREDICTOR
+            code, c, phase = controller_tick(ist, fst, ctl, now)
+            if code != controller.TICKED:
+                self._watchdog(code)
             self._step(c, phase)
 
+    def _run_compiled(self, ctl: np.ndarray) -> None:
+        """The controller loop as one kernel (:func:`~rtdst.lab.network.controller.
+        control_virtual`); what it hands back is done here as the Python loop does it."""
+        p, mp, tx, rec = self._compiled, self.map, self.tx, self.rec
+        lab: VirtualLab = self.lab
+        arrays, limits, ref, shear = lab.controller_args
+        while True:
+            code = control_virtual(
+                p.fds, p.nfds, self._inbox_values, self._inbox_bytes, self.sizes.nbytes,
+                p.msghdr, p.iov, p.control, p.ts, self.ist, self.fst, self.gaps, self.src,
+                mp.ctrl_code, mp.ctrl_factor, tx.values, self.ext, mp.daq_dest,
+                mp.daq_factor, ctl, arrays, limits, ref, shear, rec.blocks[-1], rec.pos,
+                rec.spare_flat)
+            if self.tick:
+                lab.advanced_to(self.tick - 1)
+            if code == controller.BLOCK_FULL:
+                rec.next_block()
+            elif code == controller.LIMIT:
+                check = int(self.ist[LAB_CODE])
+                raise LimitExceeded(status.LIMIT_QUANTITY[check], float(ref[3]),
+                                    float(ref[4]), self.tick, stopping=check in status.STOPPING)
+            elif code == controller.LAB_FAILED:
+                raise LabError(f"virtual lab, the specimen at step {self.tick}: "
+                               f"{status.describe(int(self.ist[LAB_CODE]))}")
+            elif code in (controller.NO_FIRST_UPDATE, controller.WATCHDOG):
+                self._watchdog(code)
+            else:
+                self._handback(code)
+
+    def _watchdog(self, code: int) -> None:
+        """The watchdog's message for :func:`~rtdst.lab.network.controller.controller_tick`'s
+        ``code``."""
+        o = self.opt
+        if code == controller.NO_FIRST_UPDATE:
+            raise _SessionEnd(f"watchdog: no first update within {o.timeout_s:g} s (timeout)")
+        budget_ms = o.budget_periods * o.loop_dt * 1e3
+        raise _SessionEnd(
+            f"watchdog: no update for {self.ist[GAP] * 1e-6:.1f} ms > budget "
+            f"{o.budget_periods:g} loop periods ({budget_ms:.1f} ms) after update "
+            f"{int(self.ist[UPDATES])}")
+
     def _serve(self, until_ns: int) -> None:
-        """Wait until ``until_ns`` in the compiled message path; what it hands back is done
-        here as the Python path does it (design §11.9)."""
+        """Wait until ``until_ns`` in the compiled message path (design §11.9)."""
         p, mp, tx = self._compiled, self.map, self.tx
-        code = serve_until(until_ns, p.fds, p.nfds, self._inbox_values, self._inbox_bytes,
-                           self.sizes.nbytes, p.msghdr, p.iov, p.control, p.ts, self.ist,
-                           self.fst, self.gaps, self.src, mp.ctrl_code, mp.ctrl_factor,
-                           tx.values, self.ext, mp.daq_dest, mp.daq_factor)
+        self._handback(serve_until(
+            until_ns, p.fds, p.nfds, self._inbox_values, self._inbox_bytes, self.sizes.nbytes,
+            p.msghdr, p.iov, p.control, p.ts, self.ist, self.fst, self.gaps, self.src,
+            mp.ctrl_code, mp.ctrl_factor, tx.values, self.ext, mp.daq_dest, mp.daq_factor))
+
+    def _handback(self, code: int) -> None:
+        """What the compiled message path handed back, done as the Python path does it."""
         if code == fastpath.LISTENER:
             self._refuse()
         elif code == fastpath.SEND_FAILED:
-            self.conn.sendall(tx.view[int(self.ist[SENT]):])
+            self.conn.sendall(self.tx.view[int(self.ist[SENT]):])
             self.ist[T_DEAD] = time.perf_counter_ns()
         elif code == fastpath.FALLBACK:
             self._handle_inbox(int(self.ist[ARRIVAL]))
