@@ -175,11 +175,12 @@ class PeerServer(threading.Thread):
         return data
 
 
-def paced_client(host: str, port: int, rate_hz: float, steps: int, gaps=None) -> None:
+def paced_client(host: str, port: int, rate_hz: float, steps: int, gaps=None,
+                 udp: bool = False) -> None:
     """Handshake, then ``steps`` trial/getDaq round trips at ``rate_hz`` (sleep, then spin
     the last millisecond to each deadline); before step ``k`` a pause of ``gaps[k]`` loop
     periods (a sleep, after which the deadlines start again); then DIE."""
-    peer = PeerClient(host, port)
+    peer = PeerClient(host, port, udp)
     peer.send_id()
     period = 1.0 / rate_hz
     t0 = time.perf_counter() + period

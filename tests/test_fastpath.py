@@ -30,13 +30,14 @@ def msg(action: float, *values: float) -> bytes:
 class Side:
     """The server's end: inbox, scratch and state as a session holds them."""
 
-    def __init__(self, conn: socket.socket, listener: socket.socket | None = None) -> None:
+    def __init__(self, conn: socket.socket, listener: socket.socket | None = None,
+                 peer: tuple[str, int] | None = None) -> None:
         conn.setblocking(False)
         conn.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
         self.conn = conn
         self.path = fp.CompiledPath(conn.fileno(),
-                                    None if listener is None else listener.fileno())
-        self.inbox = np.zeros(8 * NB, np.uint8)
+                                    None if listener is None else listener.fileno(), peer)
+        self.inbox = np.zeros(8 * NB if peer is None else NB + 8, np.uint8)
         self.ist = np.zeros(fp.N_STATE, np.int64)
         self.ist[fp.LATE_NS] = 10**9
         self.fst = np.zeros(4)
@@ -52,7 +53,7 @@ class Side:
                               self.inbox.view(np.float64), self.inbox, NB, p.msghdr, p.iov,
                               p.control, p.ts, self.ist, self.fst, self.gaps, self.src,
                               np.array([2]), np.ones(1), self.tx, self.ext,
-                              np.array([0, 1, 2, -1]), np.full(4, 2.0))
+                              np.array([0, 1, 2, -1]), np.full(4, 2.0), p.addr)
 
     def front(self) -> float:
         return float(self.inbox[:8].view(np.float64)[0])
@@ -137,3 +138,61 @@ def test_a_late_update_is_counted_as_the_python_path_counts_it(pair):
     side.serve(0.01)
     assert side.ist[fp.LATE] == 1 and side.ist[fp.N_GAPS] == 1
     assert 15.0 <= side.gaps[0] <= 60.0  # ms, the 20 ms sleep on this shared machine
+
+
+# ------------------------------------------------------------------ UDP
+@pytest.fixture
+def udp_pair():
+    """The server's UDP socket and its client, and a stranger at another port."""
+    server = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    server.bind(("127.0.0.1", 0))
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    client.bind(("127.0.0.1", 0))
+    client.connect(server.getsockname())
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger.bind(("127.0.0.1", 0))
+    side = Side(server, peer=client.getsockname())
+    fp.warmup()
+    yield client, side, stranger, server.getsockname()
+    for s in (client, stranger, server):
+        s.close()
+
+
+def test_udp_datagrams_are_answered_in_the_kernel(udp_pair):
+    """One datagram a message: an update and a DAQ request are handled, the reply goes to
+    the client's address (``sendto``) — decoded here with ``struct``."""
+    client, side, _, _ = udp_pair
+    client.send(msg(3, 1.5))
+    client.send(msg(6))
+    time.sleep(0.01)
+    assert side.serve() == fp.WAITED
+    assert side.ist[fp.UPDATES] == 1 and side.fst[fp.TARGET] == 1.5 and side.ist[fp.HAVE] == 0
+    assert struct.unpack(f"<{ND}d", client.recv(NB + 1)) == (1.0, 2.0, 3.0, 0.0)
+
+
+def test_a_stranger_s_or_a_wrong_size_datagram_goes_to_python(udp_pair):
+    """A datagram from another address, or of the wrong size, is read and handed back with
+    its size and source (the client's update after it waits for the next call)."""
+    client, side, stranger, address = udp_pair
+    stranger.sendto(msg(3, 9.0), address)
+    client.send(msg(3, 1.0))
+    time.sleep(0.01)
+    assert side.serve() == fp.ODD_DATAGRAM
+    assert side.ist[fp.HAVE] == NB and side.path.source() == stranger.getsockname()
+    assert side.ist[fp.UPDATES] == 0
+    side.ist[fp.HAVE] = 0
+    assert side.serve(0.01) == fp.WAITED and side.fst[fp.TARGET] == 1.0
+    for size in (NB - 8, NB + 1):
+        client.send(msg(3, 2.0)[:size] if size < NB else msg(3, 2.0) + b"x")
+        time.sleep(0.01)
+        assert side.serve() == fp.ODD_DATAGRAM and side.ist[fp.HAVE] == size
+        assert side.path.source() == client.getsockname()
+        side.ist[fp.HAVE] = 0
+
+
+def test_udp_anything_else_is_handed_back_whole(udp_pair):
+    client, side, _, _ = udp_pair
+    client.send(msg(42))
+    time.sleep(0.01)
+    assert side.serve() == fp.FALLBACK and side.ist[fp.HAVE] == NB
+    assert bytes(side.inbox[:NB]) == msg(42)

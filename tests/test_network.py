@@ -446,26 +446,48 @@ def test_late_update_inside_the_budget_goes_on_beyond_it_the_watchdog_ramps_down
     assert json.loads(tripped.attrs["watchdog"])[0]["reason"].startswith("watchdog")
 
 
-def test_the_compiled_controller_steps_the_lab_as_lab_command_does(realtime, slow):
-    """With the virtual lab over TCP in real time the whole controller loop is one kernel
-    (design §11.9). Its record, replayed command by command through a fresh lab of the same
-    configuration — ``Lab.command`` with its limit check for every tick, ``safe_command`` for
-    the ramp-down — gives every reading again to round-off (the virtual lab is deterministic,
-    its noise seeded): the kernel checks, steps and records the lab as the Python loop
-    does."""
+@pytest.fixture(scope="module")
+def realtime_udp(folder, slow):
+    server = Server(slow, folder / "realtime-udp", "--udp", "--budget", "8")
+    yield server
+    server.stop()
+
+
+@pytest.mark.parametrize("transport", ["tcp", "udp"])
+def test_the_compiled_controller_steps_the_lab_as_lab_command_does(request, transport, slow):
+    """With the virtual lab in real time the whole controller loop is one kernel (design
+    §11.9), over TCP and UDP. Its record, replayed command by command through a fresh lab of
+    the same configuration — ``Lab.command`` with its limit check for every tick,
+    ``safe_command`` for the ramp-down — gives every reading again to round-off (the virtual
+    lab is deterministic, its noise seeded): the kernel checks, steps and records the lab as
+    the Python loop does. Over UDP a stranger's datagram in the middle is refused with a
+    message and the session goes on."""
     from rtdst.lab.cli import _physical
     from rtdst.lab.factory import lab_from_config, table_limits
     from simapp_peer import paced_client
 
-    before = _session_count(realtime)
-    paced_client(HOST, realtime.port, 128.0, 48)
-    rec = _wait_new_record(realtime, before)
+    server = request.getfixturevalue("realtime" if transport == "tcp" else "realtime_udp")
+    before = _session_count(server)
+    udp = transport == "udp"
+    client = threading.Thread(target=paced_client, args=(HOST, server.port, 128.0, 48),
+                              kwargs={"udp": udp})
+    client.start()
+    if udp:
+        time.sleep(0.2)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger:
+            stranger.sendto(b"x" * 16, (HOST, server.port))
+    client.join(30)
+    rec = _wait_new_record(server, before)
     assert rec.attrs["controller"] == "compiled" and rec.attrs["completed"] == 1
+    assert rec.attrs["updates"] == 48
+    if udp:
+        assert "another client is connected (one at a time); 16-byte datagram ignored" in \
+            server.log.read_text()
     cfg = load_config(slow)
     building = _physical(cfg)
     lab = lab_from_config(cfg, building)
-    n = building.n
-    lab.open(LabSetup(0.5 / cfg.analysis.rate_hz, n, None, table_limits(cfg), building.name))
+    lab.open(LabSetup(0.5 / cfg.analysis.rate_hz, building.n, None, table_limits(cfg),
+                      building.name))
     phase = rec["phase"].values
     readings = np.column_stack([rec["floor_acceleration"].values,
                                 rec["table_acceleration"].values,

@@ -7,7 +7,7 @@ runs its loop:
 
 - for any :class:`~rtdst.lab.base.Lab` the loop is Python: the tick's command goes through
   ``Lab.command`` (its limit check, the lab's own ``_command``);
-- for the :class:`~rtdst.lab.virtual.VirtualLab` over TCP the whole loop is one numba kernel,
+- for the :class:`~rtdst.lab.virtual.VirtualLab` (TCP or UDP) the whole loop is one numba kernel,
   :func:`control_virtual`: it waits and answers in :func:`~rtdst.lab.network.fastpath.
   serve_until`, and at each tick checks the limits (:func:`~rtdst.lab.base.limit_check`, as
   ``Lab.command`` does), steps the virtual lab's kernel and writes the row, without returning
@@ -153,7 +153,8 @@ def control_virtual(fds: np.ndarray, nfds: int, inbox: np.ndarray, inbox_bytes: 
                     ts: np.ndarray, ist: np.ndarray, fst: np.ndarray, gaps: np.ndarray,
                     src: np.ndarray, ctrl_code: np.ndarray, ctrl_factor: np.ndarray,
                     tx: np.ndarray, ext: np.ndarray, daq_dest: np.ndarray,
-                    daq_factor: np.ndarray, ctl: np.ndarray, lab: VirtualLabArrays,
+                    daq_factor: np.ndarray, addr: np.ndarray, ctl: np.ndarray,
+                    lab: VirtualLabArrays,
                     limits: np.ndarray, ref: np.ndarray, shear: np.ndarray,
                     block: np.ndarray, pos: np.ndarray, spare: np.ndarray) -> int:
     """The real-time controller loop with the virtual lab, compiled (module docstring), until
@@ -169,13 +170,13 @@ def control_virtual(fds: np.ndarray, nfds: int, inbox: np.ndarray, inbox_bytes: 
         if left > ctl[SPIN]:
             code = serve_until(ist[DEADLINE] - ctl[SPIN], fds, nfds, inbox, inbox_bytes, nb,
                                msghdr, iov, control, ts, ist, fst, gaps, src, ctrl_code,
-                               ctrl_factor, tx, ext, daq_dest, daq_factor)
+                               ctrl_factor, tx, ext, daq_dest, daq_factor, addr)
             if code != WAITED:
                 return code
             continue
         code = serve_until(0, fds, nfds, inbox, inbox_bytes, nb, msghdr, iov, control, ts,
                            ist, fst, gaps, src, ctrl_code, ctrl_factor, tx, ext, daq_dest,
-                           daq_factor)
+                           daq_factor, addr)
         if code != WAITED:
             return code
         now = now_ns(CLOCK_MONOTONIC, ts)
@@ -229,7 +230,8 @@ def warmup_virtual(lab: VirtualLabArrays, limits: np.ndarray, shear: np.ndarray,
         control_virtual(path.fds, path.nfds, buf.view(np.float64), buf, nb, path.msghdr,
                         path.iov, path.control, path.ts, ist, np.zeros(4),
                         np.zeros(fastpath.MAX_GAPS), np.zeros(6), code, np.ones(1),
-                        np.zeros(2), np.zeros(n_ext), code, np.ones(1), ctl, lab, limits,
+                        np.zeros(2), np.zeros(n_ext), code, np.ones(1), path.addr, ctl, lab,
+                        limits,
                         np.zeros(5), shear, np.zeros((2, n_ext + 3)), np.zeros(2, np.int64),
                         np.zeros(1))
     finally:

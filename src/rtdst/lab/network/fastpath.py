@@ -1,16 +1,18 @@
 """The lab server's message path compiled (design §11.9): wait, read, decode, answer.
 
-Between two controller ticks the real-time TCP server (:mod:`~rtdst.lab.network.server`)
-waits in one call of :func:`serve_until`, a numba kernel that calls libc (``ppoll``,
-``recvmsg``, ``send``, ``clock_gettime``) through ctypes: a burst ``commitState,
+Between two controller ticks the real-time server (:mod:`~rtdst.lab.network.server`) waits in
+one call of :func:`serve_until`, a numba kernel that calls libc (``ppoll``, ``recvmsg``,
+``send``/``sendto``, ``clock_gettime``) through ctypes: over TCP a burst ``commitState,
 setTrialResponse, getDaqResponse`` is read with its kernel receive stamp, decoded in place and
-answered without returning to Python. The kernel handles only the ordinary messages — the
-ignored actions (open, setup, execute, commitState), a finite ``setTrialResponse`` and
-``getDaqResponse`` — and hands everything else back to the Python path *unconsumed*, at the
-front of the inbox: a garbled or unknown action, a non-finite command, the single and matrix
-gets, DIE/shutdown, an end of stream, a read or send error, a signal, a second client at the
-listener. The Python path then does exactly what it always did (its messages, its faults),
-so the kernel changes the speed of the ordinary step and nothing else.
+answered without returning to Python; over UDP each datagram is, once its source is the
+client's and its size a message's (anything else, :data:`ODD_DATAGRAM`, goes to Python: a
+stranger is refused with a message, a wrong size ends the session). The kernel handles only the
+ordinary messages — the ignored actions (open, setup, execute, commitState), a finite
+``setTrialResponse`` and ``getDaqResponse`` — and hands everything else back to the Python path
+*unconsumed*, at the front of the inbox: a garbled or unknown action, a non-finite command, the
+single and matrix gets, DIE/shutdown, an end of stream, a read or send error, a signal, a
+second client at the listener. The Python path then does exactly what it always did (its
+messages, its faults), so the kernel changes the speed of the ordinary step and nothing else.
 
 The bookkeeping of an update (:func:`record_update`: late updates, the predictor–corrector's
 target) and of a reply (:func:`fill_reply`) are the same compiled functions on both paths.
@@ -22,6 +24,7 @@ elsewhere :data:`AVAILABLE` is false and the server keeps its Python path.
 from __future__ import annotations
 
 import ctypes
+import socket
 import struct
 import sys
 
@@ -43,7 +46,7 @@ TARGET, PREV_TARGET, START, COMMAND = range(4)
 MAX_GAPS = 1000  # late gaps kept (ms)
 
 # what serve_until returns
-WAITED, FALLBACK, LISTENER, SEND_FAILED = 0, 1, 2, 3
+WAITED, FALLBACK, LISTENER, SEND_FAILED, ODD_DATAGRAM = 0, 1, 2, 3, 4
 
 _SOL_SOCKET, _SCM_TIMESTAMPNS = 1, 35
 _POLLIN = 1
@@ -58,6 +61,7 @@ def _libc_functions():
     spec = {"ppoll": ([size, ctypes.c_ulong, size, size], ctypes.c_int),
             "recvmsg": ([ctypes.c_int, size, ctypes.c_int], ssize),
             "send": ([ctypes.c_int, size, size, ctypes.c_int], ssize),
+            "sendto": ([ctypes.c_int, size, size, ctypes.c_int, size, ctypes.c_uint], ssize),
             "clock_gettime": ([ctypes.c_int, size], ctypes.c_int)}
     out = []
     for name, (argtypes, restype) in spec.items():  # pointers passed as addresses (size_t)
@@ -68,7 +72,7 @@ def _libc_functions():
 
 
 if AVAILABLE:
-    _ppoll, _recvmsg, _send, _clock_gettime = _libc_functions()
+    _ppoll, _recvmsg, _send, _sendto, _clock_gettime = _libc_functions()
 
 
 @njit(cache=True, nogil=True)
@@ -134,20 +138,24 @@ def serve_until(deadline: int, fds: np.ndarray, nfds: int, inbox: np.ndarray,
                 control: np.ndarray, ts: np.ndarray, ist: np.ndarray, fst: np.ndarray,
                 gaps: np.ndarray, src: np.ndarray, ctrl_code: np.ndarray,
                 ctrl_factor: np.ndarray, tx: np.ndarray, ext: np.ndarray,
-                daq_dest: np.ndarray, daq_factor: np.ndarray) -> int:
-    """Serve ordinary messages on the connection ``fds[0]`` until ``deadline`` (perf-counter
-    ns; returns :data:`WAITED`; a deadline passed: what is there now, without waiting), or
-    hand back to Python (:data:`FALLBACK`: the message at the
-    front of the inbox, ``ist[HAVE]`` bytes there, came at ``ist[ARRIVAL]``;
-    :data:`LISTENER`: a client at the listener ``fds[2]``; :data:`SEND_FAILED`: the reply's
-    first ``ist[SENT]`` bytes went out).
+                daq_dest: np.ndarray, daq_factor: np.ndarray, addr: np.ndarray) -> int:
+    """Serve ordinary messages on ``fds[0]`` until ``deadline`` (perf-counter ns; returns
+    :data:`WAITED`; a deadline passed: what is there now, without waiting), or hand back to
+    Python (:data:`FALLBACK`: the message at the front of the inbox, ``ist[HAVE]`` bytes
+    there, came at ``ist[ARRIVAL]``; :data:`LISTENER`: a client at the listener ``fds[2]``;
+    :data:`SEND_FAILED`: the reply's first ``ist[SENT]`` bytes went out; :data:`ODD_DATAGRAM`:
+    a datagram of ``ist[HAVE]`` bytes from another address or of the wrong size, read and
+    not handled, its source ``addr[:2]``).
 
     ``fds`` is a ``struct pollfd[nfds]`` as int32 pairs ``[fd, events | revents << 16]``;
     ``msghdr``/``iov``/``control``/``ts`` scratch for ``recvmsg`` and the clocks; ``inbox``
-    the float64 view of ``inbox_bytes`` (``_INBOX`` messages of ``nb`` bytes); the rest the
-    session's state and channel map."""
+    the float64 view of ``inbox_bytes`` (TCP ``_INBOX`` messages of ``nb`` bytes, UDP one and
+    a spare byte); the rest the session's state and channel map. ``addr`` (int64[4]): empty
+    for TCP; for UDP a ``sockaddr_in`` for each datagram's source, then the client's (replies
+    go there, and a datagram from elsewhere is not the client's)."""
     nd = nb // 8
     cap = inbox_bytes.size
+    udp = addr.size == 4
     fds_p = fds.ctypes.data
     tsp = ts.ctypes.data
     msghdr[2] = iov.ctypes.data
@@ -174,6 +182,9 @@ def serve_until(deadline: int, fds: np.ndarray, nfds: int, inbox: np.ndarray,
         have = ist[HAVE]
         iov[0] = inbox_bytes.ctypes.data + have
         iov[1] = cap - have
+        if udp:
+            msghdr[0] = addr.ctypes.data  # the source of the datagram
+            msghdr[1] = 16
         msghdr[5] = control.size * 8
         msghdr[6] = 0
         n = _recvmsg(fds[0], msghdr.ctypes.data, _MSG_DONTWAIT)
@@ -185,6 +196,9 @@ def serve_until(deadline: int, fds: np.ndarray, nfds: int, inbox: np.ndarray,
                                           ist[T_DEAD])
         if n <= 0:  # end of stream, reset, nothing after all: the Python path says which
             return FALLBACK
+        if udp and (n != nb or addr[0] != addr[2] or addr[1] != addr[3]):
+            ist[HAVE] = n
+            return ODD_DATAGRAM
         have += n
         ist[HAVE] = have
         k = 0
@@ -199,6 +213,9 @@ def serve_until(deadline: int, fds: np.ndarray, nfds: int, inbox: np.ndarray,
             elif action == 6.0:
                 fill_reply(tx, ext, daq_dest, daq_factor, 0, tx.size)
                 sent = 0
+                if udp:  # a datagram goes whole or not at all
+                    s = _sendto(fds[0], tx.ctypes.data, nb, 0, addr.ctypes.data + 16, 16)
+                    sent = nb if s == nb else 0
                 while sent < nb:
                     s = _send(fds[0], tx.ctypes.data + sent, nb - sent, 0)
                     if s <= 0:
@@ -228,9 +245,11 @@ def _shift(inbox_bytes: np.ndarray, used: int, have: int, ist: np.ndarray) -> No
 
 
 class CompiledPath:
-    """The scratch a session's :func:`serve_until` needs, made once per session."""
+    """The scratch a session's :func:`serve_until` needs, made once per session: for TCP the
+    connection and the listener, for UDP the socket and the client's address ``peer``."""
 
-    def __init__(self, conn_fd: int, listener_fd: int | None) -> None:
+    def __init__(self, conn_fd: int, listener_fd: int | None,
+                 peer: tuple[str, int] | None = None) -> None:
         self.fds = np.zeros(4, np.int32)
         self.fds[0] = conn_fd
         self.nfds = 1
@@ -241,23 +260,37 @@ class CompiledPath:
         self.iov = np.zeros(2, np.int64)
         self.control = np.zeros(8, np.int64)
         self.ts = np.zeros(2, np.int64)
+        self.addr = np.zeros(0 if peer is None else 4, np.int64)
+        if peer is not None:
+            self.addr[2:] = np.frombuffer(sockaddr_in(*peer), np.int64)
+
+    def source(self) -> tuple[str, int]:
+        """The source ``(host, port)`` of the last datagram (UDP)."""
+        raw = self.addr[:2].tobytes()
+        return socket.inet_ntoa(raw[4:8]), int.from_bytes(raw[2:4], "big")
+
+
+def sockaddr_in(host: str, port: int) -> bytes:
+    """Linux's ``struct sockaddr_in`` (16 bytes) of an IPv4 ``(host, port)``."""
+    return struct.pack("=H", socket.AF_INET) + struct.pack("!H4s", port,
+                                                          socket.inet_aton(host)) + bytes(8)
 
 
 def warmup() -> None:
-    """Compile the kernels on a socket pair (before any clock runs)."""
-    import socket
-
+    """Compile the kernels on a socket pair (before any clock runs), TCP's and UDP's."""
     a, b = socket.socketpair()
     try:
         nb = 16
         buf = np.zeros(4 * nb, np.uint8)
         ist = np.zeros(N_STATE, np.int64)
-        path = CompiledPath(b.fileno(), None)
-        a.send(np.array([3.0, 0.0]).tobytes())
         code = np.zeros(1, np.int64)
-        serve_until(0, path.fds, path.nfds, buf.view(np.float64), buf, nb, path.msghdr,
-                    path.iov, path.control, path.ts, ist, np.zeros(4), np.zeros(MAX_GAPS),
-                    np.zeros(6), code, np.ones(1), np.zeros(2), np.zeros(3), code, np.ones(1))
+        for peer in (None, ("127.0.0.1", 9)):
+            path = CompiledPath(b.fileno(), None, peer)
+            a.send(np.array([3.0, 0.0]).tobytes())
+            serve_until(0, path.fds, path.nfds, buf.view(np.float64), buf, nb, path.msghdr,
+                        path.iov, path.control, path.ts, ist, np.zeros(4), np.zeros(MAX_GAPS),
+                        np.zeros(6), code, np.ones(1), np.zeros(2), np.zeros(3), code,
+                        np.ones(1), path.addr)
         arrival_from_stamp(0, 0, 0, 0)
         record_update(ist, np.zeros(4), np.zeros(1), 0.0, 0, False)
         fill_reply(np.zeros(2), np.zeros(3), code, np.ones(1), 0, 2)

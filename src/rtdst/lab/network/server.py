@@ -14,8 +14,9 @@ client at a time; after it leaves the server waits for the next. Two modes:
   those and the end of the server's own last stall) trips the **dead-man
   watchdog**: the server drops the link, ramps its table to zero by
   itself and records why. DAQ requests are answered at once with the latest reading.
-  Between ticks the server waits for messages (over TCP in the compiled message path of
-  :mod:`~rtdst.lab.network.fastpath`, design §11.9); every message is timed by the kernel's
+  Between ticks the server waits for messages (in the compiled message path of
+  :mod:`~rtdst.lab.network.fastpath`, design §11.9; with the virtual lab the whole loop is
+  compiled, :mod:`~rtdst.lab.network.controller`); every message is timed by the kernel's
   receive stamp and everything waiting is taken in before each tick, so neither its own
   ticks nor its own stalls make an update late.
 - **lockstep** (``realtime=False``): one table step per update, no clock — a rehearsal that
@@ -259,6 +260,12 @@ class SessionSummary:
     record: Path | None = None
 
 
+def _wrong_size(n: int, nb: int) -> ProtocolError:
+    """A datagram of ``n`` bytes where a message has ``nb``."""
+    return ProtocolError(f"{'short' if n < nb else 'oversized'} message: {n} bytes, expected "
+                         f"{nb}")
+
+
 class _SessionEnd(Exception):
     """Ends a session; ``clean`` when the client said DIE/shutdown."""
 
@@ -369,10 +376,8 @@ class LabServer:
 
     def _compiled_controller(self, lab: Lab) -> bool:
         """Whether sessions run the whole controller loop compiled (design §11.9): the
-        virtual lab itself (not a subclass, which may step differently) in real time over
-        TCP."""
-        o = self.opt
-        return fastpath.AVAILABLE and type(lab) is VirtualLab and o.realtime and not o.udp
+        virtual lab itself (not a subclass, which may step differently) in real time."""
+        return fastpath.AVAILABLE and type(lab) is VirtualLab and self.opt.realtime
 
     def _allowed(self, host: str) -> bool:
         return not self.opt.allow or host in self.opt.allow
@@ -503,8 +508,7 @@ class _Session:
                     self._stranger(peer, len(data))
                     continue
                 if len(data) != nbytes:
-                    raise ProtocolError(f"{'short' if len(data) < nbytes else 'oversized'} "
-                                        f"message: {len(data)} bytes, expected {nbytes}")
+                    raise _wrong_size(len(data), nbytes)
                 view[:nbytes] = data
                 return
         got = 0
@@ -689,8 +693,7 @@ class _Session:
                 self._stranger(peer, n)
                 continue
             if n != nb:
-                raise ProtocolError(f"{'short' if n < nb else 'oversized'} message: {n} bytes,"
-                                    f" expected {nb}")
+                raise _wrong_size(n, nb)
             updated |= self._handle(frame, arrival_time(anc, int(self.ist[T_DEAD])))
         return updated
 
@@ -769,9 +772,11 @@ class _Session:
                 self._sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
             except OSError:  # no receive timestamps: the time of the read stands in
                 pass
-        if fastpath.AVAILABLE and not self.udp and self.opt.realtime:
-            self._compiled = CompiledPath(self._sock.fileno(), self._listener.fileno())
-            self._inbox_values = self._inbox_bytes.view(np.float64)  # the kernel's messages
+        if fastpath.AVAILABLE and self.opt.realtime:
+            self._compiled = (CompiledPath(self._sock.fileno(), None, self.peer) if self.udp
+                              else CompiledPath(self._sock.fileno(), self._listener.fileno()))
+            whole = self._inbox_bytes.size // 8 * 8
+            self._inbox_values = self._inbox_bytes[:whole].view(np.float64)  # the kernel's
             self._controlled = self.srv._compiled_controller(self.lab)
 
     def _run_lockstep(self) -> None:
@@ -787,11 +792,11 @@ class _Session:
     def _run_realtime(self) -> None:
         """The controller loop: a tick every ``dt_c`` on absolute deadlines. Between ticks
         it waits until a message comes (handled at once: a DAQ request is answered within the
-        wait — over TCP by the compiled path, :meth:`_serve`) or the next tick is ``spin_us``
+        wait — by the compiled path, :meth:`_serve`) or the next tick is ``spin_us``
         away, then spins. Before each tick it takes in whatever has arrived, so that an
         update that came while this process was not running (a tick, a stall of its own) is
         never judged missing. The tick itself is :func:`~rtdst.lab.network.controller.
-        controller_tick`; with the virtual lab over TCP the whole loop is compiled
+        controller_tick`; with the virtual lab the whole loop is compiled
         (:meth:`_run_compiled`)."""
         self._setup_reader()
         o = self.opt
@@ -837,7 +842,7 @@ class _Session:
                 p.fds, p.nfds, self._inbox_values, self._inbox_bytes, self.sizes.nbytes,
                 p.msghdr, p.iov, p.control, p.ts, self.ist, self.fst, self.gaps, self.src,
                 mp.ctrl_code, mp.ctrl_factor, tx.values, self.ext, mp.daq_dest,
-                mp.daq_factor, ctl, arrays, limits, ref, shear, rec.blocks[-1], rec.pos,
+                mp.daq_factor, p.addr, ctl, arrays, limits, ref, shear, rec.blocks[-1], rec.pos,
                 rec.spare_flat)
             if self.tick:
                 lab.advanced_to(self.tick - 1)
@@ -873,18 +878,30 @@ class _Session:
         self._handback(serve_until(
             until_ns, p.fds, p.nfds, self._inbox_values, self._inbox_bytes, self.sizes.nbytes,
             p.msghdr, p.iov, p.control, p.ts, self.ist, self.fst, self.gaps, self.src,
-            mp.ctrl_code, mp.ctrl_factor, tx.values, self.ext, mp.daq_dest, mp.daq_factor))
+            mp.ctrl_code, mp.ctrl_factor, tx.values, self.ext, mp.daq_dest, mp.daq_factor,
+            p.addr))
 
     def _handback(self, code: int) -> None:
         """What the compiled message path handed back, done as the Python path does it."""
         if code == fastpath.LISTENER:
             self._refuse()
         elif code == fastpath.SEND_FAILED:
-            self.conn.sendall(self.tx.view[int(self.ist[SENT]):])
+            if self.udp:
+                self.srv.sock.sendto(self.tx.view, self.peer)
+            else:
+                self.conn.sendall(self.tx.view[int(self.ist[SENT]):])
             self.ist[T_DEAD] = time.perf_counter_ns()
         elif code == fastpath.FALLBACK:
             self._handle_inbox(int(self.ist[ARRIVAL]))
             self._drain()
+        elif code == fastpath.ODD_DATAGRAM:
+            n, nb = int(self.ist[HAVE]), self.sizes.nbytes
+            self.ist[HAVE] = 0
+            source = self._compiled.source()
+            if source != self.peer:
+                self._stranger(source, n)
+            else:
+                raise _wrong_size(n, nb)
 
     def _ramp_to_rest(self) -> str:
         """Bring the table from its last command to exactly zero (paced in real time)."""
