@@ -11,7 +11,9 @@ chosen by ``[test.compensation] method``:
 - ``"model"`` — :mod:`~rtdst.realtime.compensation.model`: the inverse of the identified
   table model fed with the target predicted by the soil model (design §12.2), less a
   yielding specimen's pull (:mod:`~rtdst.realtime.compensation.interaction`) and what
-  :mod:`~rtdst.realtime.compensation.disturbance` observes the model to miss (§12.6);
+  :mod:`~rtdst.realtime.compensation.disturbance` observes the model to miss (§12.6),
+  optionally with the table's low-frequency error fed back
+  (:mod:`~rtdst.realtime.compensation.drift`, §12.10);
 - ``"none"`` — :mod:`~rtdst.realtime.compensation.none`: the desired command as it is.
 
 A new method: one module with a ``@register("name")`` :class:`Compensator`, imported below.
