@@ -372,7 +372,7 @@ class ModelCompensation(_Section):
     drift_gain: Annotated[float, Field(ge=0.0, le=10.0)] = 0.0
     drift_band: Frequency = 1.0
     drift_limit: Annotated[float, Field(gt=0.0, le=1.0)] = 0.05
-    drift_rolloff: Annotated[float, Field(ge=0.0, le=1e5)] = 0.0
+    drift_rolloff: Annotated[float, Field(ge=0.0, le=1e5)] = 10.0
 
 
 class TableForcePath(_Section):
