@@ -74,7 +74,7 @@ def test_model_compensation_with_a_gain_error_tracks_better_below_one_hertz():
     band, CSI or noise; outer loop and observer off, so nothing else corrects it; El Centro
     0.07 g, 8 s): the table's error below 1 Hz (both signals zero-phase low-passed) drops by
     about ``1/|1 + g L|`` (0.26–0.35 below 1 Hz for g = 3, 1 Hz; measured 0.31×, asserted
-    ≤ 0.35×) and the whole error does not grow (measured 0.78×)."""
+    ≤ 0.35×) and the whole error does not grow (measured 0.95×)."""
     base = with_overrides(paper_config(), {
         "soil.dimension": 2, "soil.element_size": 2.0, "ground_motion.duration": 8.0,
         "reduction.criterion": "participation",
@@ -93,6 +93,5 @@ def test_model_compensation_with_a_gain_error_tracks_better_below_one_hertz():
         e = signal.sosfiltfilt(sos, achieved - target)
         low.append(np.sqrt(np.mean(e**2)))
         whole.append(np.sqrt(np.mean((achieved - target) ** 2)))
-    print(f"error below 1 Hz: {low[1] / low[0]:.3f}×, whole: {whole[1] / whole[0]:.3f}×")
     assert low[1] <= 0.35 * low[0]
     assert whole[1] <= 1.02 * whole[0]
