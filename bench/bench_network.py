@@ -357,7 +357,8 @@ def _warm(url: str, cfg, records: Path) -> None:
         time.sleep(0.05)
 
 
-def child_ping(transport: str, seconds: float, sched: str, work: Path) -> dict[str, object]:
+def child_ping(transport: str, seconds: float, sched: str, work: Path,
+               spin_us: float = 0.0) -> dict[str, object]:
     from rtdst.config import dumps_config, paper_config
     from rtdst.lab.network import ping
 
@@ -365,7 +366,7 @@ def child_ping(transport: str, seconds: float, sched: str, work: Path) -> dict[s
     config = work / "paper.toml"
     config.write_text(dumps_config(cfg))
     proc, url, server_sched = start_server(config, work / transport, dict(os.environ), sched,
-                                           "--budget", "1000",
+                                           "--budget", "1000", "--spin-us", f"{spin_us:g}",
                                            *(["--udp"] if transport == "udp" else []))
     try:
         _warm(url, cfg, work / transport)
@@ -488,6 +489,11 @@ def main() -> None:
     parser.add_argument("--no-test", action="store_true", help="round trips only")
     parser.add_argument("--no-ping", action="store_true", help="the El Centro test only")
     parser.add_argument("--no-floor", action="store_true", help="no bare ping-pong")
+    parser.add_argument("--server-spin-us", type=float, default=0.0,
+                        help="the lab server spins (polling its socket) this long before "
+                             "each tick (ping)")
+    parser.add_argument("--sites", default="c,numba",
+                        help="compiled lab ends to ping too (c, numba; '' none)")
     parser.add_argument("--budget", type=float, default=3.0,
                         help="watchdog budget of the test's lab server, loop periods")
     parser.add_argument("--child", default=None, help=argparse.SUPPRESS)
@@ -501,7 +507,7 @@ def main() -> None:
         elif args.child == "c-floor":
             out = child_c_floor(a[0], float(a[1]), a[2], a[3], a[4])
         elif args.child == "ping":
-            out = child_ping(a[0], float(a[1]), a[2], work)
+            out = child_ping(a[0], float(a[1]), a[2], work, float(a[3]))
         elif args.child == "numba-site":
             numba_site_server()
             return
@@ -550,12 +556,13 @@ def main() -> None:
                 continue
             for transport in ("tcp", "udp"):
                 for name, src in codes:
-                    r = run_child("ping", sched, [transport, str(args.seconds), sched], src,
-                                  args.seconds)
+                    r = run_child("ping", sched, [transport, str(args.seconds), sched,
+                                                  str(args.server_spin_us)], src, args.seconds)
                     runs.append({"kind": "ping", "code": name, "transport": transport,
-                                 "sched": sched, "round": rnd, **r})
+                                 "sched": sched, "round": rnd,
+                                 "server_spin_us": args.server_spin_us, **r})
                     print(line(f"[{rnd}] ping {transport} {name} {sched}", r), flush=True)
-                    for site in ("c", "numba"):
+                    for site in [x for x in args.sites.split(",") if x]:
                         if c_floor is None if site == "c" else transport == "udp":
                             continue  # no compiler; the numba site serves TCP only
                         r = run_child(f"ping-site-{site}", sched,

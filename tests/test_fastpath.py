@@ -196,3 +196,35 @@ def test_udp_anything_else_is_handed_back_whole(udp_pair):
     time.sleep(0.01)
     assert side.serve() == fp.FALLBACK and side.ist[fp.HAVE] == NB
     assert bytes(side.inbox[:NB]) == msg(42)
+
+
+# ------------------------------------------------------------------ the tick timer
+def test_with_the_tick_timer_a_wait_ends_at_its_expiry_and_answers_meanwhile(pair):
+    """The tick timer (a periodic timerfd) ends a wait at its expiry — not before, and not
+    at the deadline passed, which is then only the caller's — and a request that comes
+    during the wait is answered in it. Times with 5 ms margins for this shared machine."""
+    client, side, _ = pair
+    period = 40_000_000  # 40 ms
+    start = time.perf_counter_ns()
+    side.path.arm_ticks(start + period, period)
+    try:
+        client.sendall(msg(3, 1.0) + msg(6))
+        code = fp.serve_until(start + 10 * period, side.path.fds, side.path.nfds,
+                              side.inbox.view(np.float64), side.inbox, NB, side.path.msghdr,
+                              side.path.iov, side.path.control, side.path.ts, side.ist,
+                              side.fst, side.gaps, side.src, np.array([2]), np.ones(1),
+                              side.tx, side.ext, np.array([0, 1, 2, -1]), np.full(4, 2.0),
+                              side.path.addr)
+        woke = time.perf_counter_ns()
+        assert code == fp.WAITED and side.ist[fp.UPDATES] == 1
+        assert start + period <= woke <= start + period + 5_000_000
+        assert len(client.recv(NB, socket.MSG_WAITALL)) == NB
+        time.sleep(2.5 * period * 1e-9)  # two expiries missed: one read takes them both
+        assert side.serve(0.0) == fp.WAITED
+        woke = time.perf_counter_ns()
+        side.serve(1.0)  # the next expiry, at start + 4 periods
+        assert time.perf_counter_ns() - woke <= period + 5_000_000
+    finally:
+        side.path.close()
+        side.path.close()
+    assert side.path.fds[4] == -1

@@ -24,6 +24,7 @@ elsewhere :data:`AVAILABLE` is false and the server keeps its Python path.
 from __future__ import annotations
 
 import ctypes
+import os
 import socket
 import struct
 import sys
@@ -53,6 +54,7 @@ _POLLIN = 1
 _MSG_DONTWAIT = 0x40
 _CLOCK_REALTIME, CLOCK_MONOTONIC = 0, 1
 _IGNORED = (1.0, 2.0, 4.0, 5.0)  # open, setup, execute, commitState: nothing to do
+_TFD_NONBLOCK_CLOEXEC, _TFD_TIMER_ABSTIME = 0o4000 | 0o2000000, 1
 
 
 def _libc_functions():
@@ -62,7 +64,10 @@ def _libc_functions():
             "recvmsg": ([ctypes.c_int, size, ctypes.c_int], ssize),
             "send": ([ctypes.c_int, size, size, ctypes.c_int], ssize),
             "sendto": ([ctypes.c_int, size, size, ctypes.c_int, size, ctypes.c_uint], ssize),
-            "clock_gettime": ([ctypes.c_int, size], ctypes.c_int)}
+            "clock_gettime": ([ctypes.c_int, size], ctypes.c_int),
+            "read": ([ctypes.c_int, size, size], ssize),
+            "timerfd_create": ([ctypes.c_int, ctypes.c_int], ctypes.c_int),
+            "timerfd_settime": ([ctypes.c_int, ctypes.c_int, size, size], ctypes.c_int)}
     out = []
     for name, (argtypes, restype) in spec.items():  # pointers passed as addresses (size_t)
         f = getattr(libc, name)
@@ -72,7 +77,8 @@ def _libc_functions():
 
 
 if AVAILABLE:
-    _ppoll, _recvmsg, _send, _sendto, _clock_gettime = _libc_functions()
+    (_ppoll, _recvmsg, _send, _sendto, _clock_gettime, _read, _timerfd_create,
+     _timerfd_settime) = _libc_functions()
 
 
 @njit(cache=True, nogil=True)
@@ -147,7 +153,12 @@ def serve_until(deadline: int, fds: np.ndarray, nfds: int, inbox: np.ndarray,
     a datagram of ``ist[HAVE]`` bytes from another address or of the wrong size, read and
     not handled, its source ``addr[:2]``).
 
-    ``fds`` is a ``struct pollfd[nfds]`` as int32 pairs ``[fd, events | revents << 16]``;
+    ``fds`` is a ``struct pollfd[3]`` as int32 pairs ``[fd, events | revents << 16]``: the
+    connection or UDP socket, the TCP listener, the tick timer (a periodic timerfd expiring
+    at every ``deadline`` the caller waits for; negative fds absent). With the timer a wait
+    sleeps, without a timeout of its own, until a message or the timer's expiry (which
+    returns :data:`WAITED`): no timer is armed and cancelled for each message (design
+    §11.10). ``nfds`` is 3;
     ``msghdr``/``iov``/``control``/``ts`` scratch for ``recvmsg`` and the clocks; ``inbox``
     the float64 view of ``inbox_bytes`` (TCP ``_INBOX`` messages of ``nb`` bytes, UDP one and
     a spare byte); the rest the session's state and channel map. ``addr`` (int64[4]): empty
@@ -158,6 +169,7 @@ def serve_until(deadline: int, fds: np.ndarray, nfds: int, inbox: np.ndarray,
     udp = addr.size == 4
     fds_p = fds.ctypes.data
     tsp = ts.ctypes.data
+    timer = fds[4] >= 0
     msghdr[2] = iov.ctypes.data
     msghdr[3] = 1
     msghdr[4] = control.ctypes.data
@@ -167,15 +179,18 @@ def serve_until(deadline: int, fds: np.ndarray, nfds: int, inbox: np.ndarray,
         ts[1] = left % 1_000_000_000
         for i in range(nfds):
             fds[2 * i + 1] = _POLLIN
-        r = _ppoll(fds_p, nfds, tsp, 0)
+        r = _ppoll(fds_p, nfds, 0 if timer and left > 0 else tsp, 0)  # 0: no timeout
         if r < 0:  # a signal: Python's handler runs on the way back
             ist[ARRIVAL] = now_ns(CLOCK_MONOTONIC, ts)
             return FALLBACK
+        if timer and fds[5] >> 16 != 0:  # the tick is due (messages wait for the next look)
+            _read(fds[4], ts.ctypes.data, 8)
+            return WAITED
         if r == 0:
             if left == 0:
                 return WAITED
             continue
-        if nfds > 1 and fds[3] >> 16 != 0:
+        if fds[3] >> 16 != 0:
             return LISTENER
         if fds[1] >> 16 == 0:
             continue
@@ -250,12 +265,9 @@ class CompiledPath:
 
     def __init__(self, conn_fd: int, listener_fd: int | None,
                  peer: tuple[str, int] | None = None) -> None:
-        self.fds = np.zeros(4, np.int32)
-        self.fds[0] = conn_fd
-        self.nfds = 1
-        if listener_fd is not None:
-            self.fds[2] = listener_fd
-            self.nfds = 2
+        self.fds = np.array([conn_fd, 0, -1 if listener_fd is None else listener_fd, 0, -1, 0],
+                            np.int32)
+        self.nfds = 3
         self.msghdr = np.zeros(7, np.int64)
         self.iov = np.zeros(2, np.int64)
         self.control = np.zeros(8, np.int64)
@@ -263,6 +275,26 @@ class CompiledPath:
         self.addr = np.zeros(0 if peer is None else 4, np.int64)
         if peer is not None:
             self.addr[2:] = np.frombuffer(sockaddr_in(*peer), np.int64)
+
+    def arm_ticks(self, first_ns: int, period_ns: int) -> None:
+        """The tick timer: a timerfd expiring at ``first_ns`` (CLOCK_MONOTONIC, the
+        performance counter's clock) and every ``period_ns`` after, on absolute times."""
+        self.close()
+        fd = _timerfd_create(CLOCK_MONOTONIC, _TFD_NONBLOCK_CLOEXEC)
+        if fd < 0:
+            raise OSError(ctypes.get_errno(), "timerfd_create failed")
+        spec = np.array([period_ns // 10**9, period_ns % 10**9, first_ns // 10**9,
+                         first_ns % 10**9], np.int64)  # struct itimerspec
+        if _timerfd_settime(fd, _TFD_TIMER_ABSTIME, spec.ctypes.data, 0) != 0:
+            os.close(fd)
+            raise OSError(ctypes.get_errno(), "timerfd_settime failed")
+        self.fds[4] = fd
+
+    def close(self) -> None:
+        """Release the tick timer (idempotent)."""
+        if self.fds[4] >= 0:
+            os.close(int(self.fds[4]))
+            self.fds[4] = -1
 
     def source(self) -> tuple[str, int]:
         """The source ``(host, port)`` of the last datagram (UDP)."""

@@ -591,6 +591,8 @@ class _Session:
             except KeyboardInterrupt:
                 self.srv.interrupted = True
         finally:
+            if self._compiled is not None:
+                self._compiled.close()
             self.lab.close()
 
     def _handshake(self) -> None:
@@ -805,6 +807,9 @@ class _Session:
             int(o.timeout_s * 1e9), int(o.spin_us * 1e3), o.factor,
             self.map.carries_rocking and self.lab.applies_rocking)
         controller.start(self.ist, ctl, time.perf_counter_ns())
+        if self._compiled is not None:  # the waits sleep until a message or this timer
+            self._compiled.arm_ticks(int(self.ist[controller.DEADLINE] - ctl[controller.SPIN]),
+                                     int(ctl[controller.PERIOD]))
         self.summary.controller = "compiled" if self._controlled else "python"
         if self._controlled:
             self._run_compiled(ctl)
