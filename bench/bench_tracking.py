@@ -7,6 +7,7 @@ the robustness of the default compensation to a table that is not the one identi
                                              [--grid-record elcentro --grid-pga 0.07]
                                              [--grid-all]
                                              [--set reduction.criterion=platform ...]
+                                             [--cases tianjin-0.3 ...] [--no-grid]
 
 1. **Cases** — each of the paper's seven load cases (paper §4.1) on the built-in system with
    its defaults (virtual lab, default compensation), real-time pacing off: S1's NRMS error,
@@ -26,7 +27,8 @@ the robustness of the default compensation to a table that is not the one identi
    the seven cases instead (``--grid-duration`` s of each; 0 = the whole record).
 
 ``--set key=value`` (repeatable, dotted keys, TOML values) changes the configuration of every
-case and of the grid, as on ``rtdst paper``.
+case and of the grid, as on ``rtdst paper``. ``--cases`` runs only the named cases
+(``record-pga``, e.g. ``tianjin-0.3``), ``--no-grid`` skips the grid (to iterate quickly).
 
 Targets (design §12.5): S1 NRMS ≤ 3 %, |peak error| ≤ 1 %, |lag| ≤ 0.5 ms; table |J1| ≤ 0.5 ms,
 J2 ≤ 5 % (measured) and J2_achieved ≤ 5 % (true); on the grid S1 NRMS ≤ 6 % and no
@@ -125,9 +127,11 @@ def _parse_set(items: list[str]) -> dict:
 
 
 def run_cases(method: str | None, rocking: str | None = None,
-              extra: dict | None = None) -> list[dict]:
+              extra: dict | None = None, only: list[str] | None = None) -> list[dict]:
     rows = []
     for record, pga in PAPER_PROGRAMME:
+        if only and f"{record}-{pga:g}" not in only:
+            continue
         over = {**(extra or {}), "ground_motion.record": record, "ground_motion.pga_g": pga}
         if method is not None:
             over["test.compensation.method"] = method
@@ -206,6 +210,9 @@ def main() -> None:
     parser.add_argument("--rocking", default=None,
                         help="also run the cases with this rocking equivalence (base_shear: "
                              "the paper's)")
+    parser.add_argument("--cases", nargs="+", default=None, metavar="RECORD-PGA",
+                        help="only these cases, e.g. tianjin-0.3 elcentro-0.07")
+    parser.add_argument("--no-grid", action="store_true", help="skip the robustness grid")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="KEY=VALUE",
                         help="configuration override for every run (repeatable), e.g. "
@@ -214,16 +221,18 @@ def main() -> None:
     extra = _parse_set(args.overrides)
     t0 = time.perf_counter()
     print("the seven paper cases, default settings:")
-    cases = run_cases(None, extra=extra)
+    cases = run_cases(None, extra=extra, only=args.cases)
     baseline = None
     if args.baseline:
         print("the same with the polynomial method (previous default):")
-        baseline = run_cases("polynomial", extra=extra)
+        baseline = run_cases("polynomial", extra=extra, only=args.cases)
     other = None
     if args.rocking:
         print(f"the same with rocking_equivalence = {args.rocking!r}:")
-        other = run_cases(None, args.rocking, extra)
+        other = run_cases(None, args.rocking, extra, args.cases)
     grid_cases = PAPER_PROGRAMME if args.grid_all else [(args.grid_record, args.grid_pga)]
+    if args.no_grid:
+        grid_cases = []
     grids = []
     for record, pga in grid_cases:
         print(f"robustness grid ({record} {pga:g} g, "
@@ -243,7 +252,7 @@ def main() -> None:
         "cases_meeting_every_target": [c["case"] for c in cases if all(c["met"].values())],
         "targets_met_by_case": {c["case"]: c["met"] for c in cases},
         "grid_all_stable": all(r["stable"] for r in grid),
-        "grid_worst_s1_nrms_pct": max(r["s1_nrms_pct"] for r in grid),
+        "grid_worst_s1_nrms_pct": max((r["s1_nrms_pct"] for r in grid), default=float("nan")),
         "grid_points_meeting_target": sum(r["met"] for r in grid),
         "grid_points": len(grid),
     }

@@ -300,13 +300,15 @@ def test_replay_lab_reproduces_a_recorded_test(tmp_path: Path):
         run_test(build(with_overrides(replay, {"ground_motion.duration": 4.0})))
 
 
-@pytest.mark.parametrize("coupling", ["paper", "stabilised"])
-def test_loop_kernel_does_not_allocate(coupling: str):
+@pytest.mark.parametrize("coupling, rocking", [("paper", "modal"), ("stabilised", "modal"),
+                                               ("stabilised", "first_storey")])
+def test_loop_kernel_does_not_allocate(coupling: str, rocking: str):
     """The compiled loop step allocates nothing: numba's allocation count after 10 and after
-    2000 steps (driven from a compiled loop, so no Python boundary is counted) is the same."""
+    2000 steps (driven from a compiled loop, so no Python boundary is counted) is the same;
+    also with the ``first_storey`` equivalence's dynamic reading correction."""
     model, exc, _ = _case(**{"ground_motion.duration": 3.0, "test.coupling": coupling})
     lab = VirtualLab.ideal(specimen_for(model.config, model.building("S1")))
-    test = PartitionedTest(model, exc, lab, coupling=coupling)
+    test = PartitionedTest(model, exc, lab, coupling=coupling, rocking=(rocking, 0.05))
     test.open()
     counts = loop_allocations(test, (10, 2000))
     assert counts[0] == counts[1]

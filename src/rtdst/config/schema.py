@@ -435,7 +435,10 @@ class RealTimeTest(_Section):
     (design §2.7, ``rtdst.realtime.rocking``): ``modal`` (default) a filter on φ̈ exact for
     the top floor of a linear specimen, ``κ_n`` at each mode, its poles damped to at least
     ``rocking_damping_floor`` (0 = exact; design §12.8); ``base_shear`` the paper's
-    ``κ = Σ m h / Σ m``; ``first_mode`` ``κ_1``. Ignored by a lab that applies the rocking.
+    ``κ = Σ m h / Σ m``; ``first_mode`` ``κ_1``; ``first_storey`` a filter on φ̈ exact for
+    storey 1's drift (high-frequency gain ``h_1``, static gain κ, its poles damped to the same
+    floor) with the readings corrected by the linear model's difference between the rocking
+    base and the table (design §13.5.5). Ignored by a lab that applies the rocking.
     ``residual_lowpass`` corner (Hz) of a 2nd-order Butterworth low-pass on the ``stabilised``
     coupling's residual, the measured floor accelerations less the model's, which enters the
     soil one step late (design §13.5.3); 0 = off (default).
@@ -443,7 +446,7 @@ class RealTimeTest(_Section):
 
     coupling: Literal["paper", "stabilised"] = "stabilised"
     residual_lowpass: Annotated[float, Field(ge=0.0)] = 0.0
-    rocking_equivalence: Literal["modal", "base_shear", "first_mode"] = "modal"
+    rocking_equivalence: Literal["modal", "base_shear", "first_mode", "first_storey"] = "modal"
     rocking_damping_floor: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.05
     lab: Literal["virtual", "ideal", "replay", "network"] = "virtual"
     replay_file: str | None = None

@@ -50,7 +50,13 @@ from rtdst.lab.stopping import LabStop
 from rtdst.motion import Excitation
 from rtdst.realtime.compensation import Compensator, CompensatorContext, build_compensator
 from rtdst.realtime.executive import prefaulted
-from rtdst.realtime.rocking import Equivalence, RockingEquivalence, rocking_step
+from rtdst.realtime.rocking import (
+    Equivalence,
+    ReadingCorrection,
+    RockingEquivalence,
+    correction_step,
+    rocking_step,
+)
 from rtdst.realtime.soil_step import AttachedBuilding, SoilStateSpace
 from rtdst.solvers import newmark
 from rtdst.solvers.bundles import building_state, pack_buildings
@@ -237,8 +243,8 @@ class LoopLive(NamedTuple):
     """The loop's live arrays: soil ``state``, soil input of the last and this step
     (``u_prev``, ``u_now``), soil output ``y``, each platform's last ``(ü_c, φ̈_c)`` (``lag``),
     ``cmd`` = (command to send, desired command, rocking acceleration φ̈, its equivalent
-    translation ``r = K[φ̈]``), the rocking equivalence's sections and state
-    (:mod:`rtdst.realtime.rocking`), and scratch."""
+    translation ``r = K[φ̈]``), the rocking equivalence's sections and state and its reading
+    correction (:mod:`rtdst.realtime.rocking`), and scratch."""
 
     state: np.ndarray
     u_prev: np.ndarray
@@ -252,6 +258,7 @@ class LoopLive(NamedTuple):
     zero_ug: np.ndarray
     rock_sos: np.ndarray
     rock_state: np.ndarray
+    rock_corr: ReadingCorrection
 
 
 class PhysicalModel(NamedTuple):
@@ -468,9 +475,10 @@ def _model_response(k, par, ug, lag, rock, phys_h, spec):
 def _physical_building(k, meas, par, ug, g, live, phys_m, phys_h, spec, row, col):
     """Step 2: the soil input of step ``k`` from the load groups and the physical building's
     measured floor accelerations, corrected for the rocking equivalence (design §2.7): the
-    table carried ``r = K[φ̈]`` (``live.cmd[3]``) where floor i should feel ``h_i φ̈``;
-    ``stabilised``: the measured less its model's under the same commanded base (the model,
-    solved with the soil, carries the rocking itself), low-passed (design §13.5.3)."""
+    table carried ``r = K[φ̈]`` (``live.cmd[3]``) where floor i should feel ``h_i φ̈`` (or
+    the model's dynamic correction, ``first_storey``); ``stabilised``: the measured less its
+    model's under the same commanded base (the model, solved with the soil, carries the
+    rocking itself), low-passed (design §13.5.3)."""
     u_now, lag, rock = live.u_now, live.lag, live.cmd[3]
     n_p = phys_m.size
     kgrp = g.shape[1]
@@ -478,6 +486,10 @@ def _physical_building(k, meas, par, ug, g, live, phys_m, phys_h, spec, row, col
     stab = par[_STAB] != 0.0
     if stab:
         _model_response(k, par, ug, lag, rock, phys_h, spec)
+    corr = live.rock_corr
+    dynamic = corr.x.size > 0 and par[_EXACT] == 0.0
+    if dynamic:
+        correction_step(corr, lag[pp, 1])
     for j in range(u_now.size):
         u_now[j] = 0.0
     for j in range(kgrp):
@@ -485,7 +497,9 @@ def _physical_building(k, meas, par, ug, g, live, phys_m, phys_h, spec, row, col
     for i in range(n_p):
         a = meas[i]
         row[col + i] = a
-        if par[_EXACT] == 0.0:
+        if dynamic:
+            a += corr.out[i]
+        elif par[_EXACT] == 0.0:
             a += phys_h[i] * lag[pp, 1] - rock
         row[col + n_p + i] = a
         row[col + 2 * n_p + i] = meas[n_p + 3 + i]
@@ -786,7 +800,8 @@ class PartitionedTest:
                         y=np.zeros(ss.n_out), lag=np.zeros((npl, 2)), cmd=np.zeros(4),
                         ypre=np.zeros(ss.n_out), uknown=np.zeros(ss.n_in),
                         soil_rhs=np.zeros(nb), zero_ug=np.zeros(npl),
-                        rock_sos=self.rocking.sos, rock_state=self.rocking.new_state())
+                        rock_sos=self.rocking.sos, rock_state=self.rocking.new_state(),
+                        rock_corr=self.rocking.new_correction())
         imp = CoupledScratch(e_out=np.ascontiguousarray(ss.E),
                              jac=np.zeros((nb + 2 * npl, nb + 2 * npl)),
                              zvec=np.zeros(nb + 2 * npl), yacc=np.zeros(2 * npl))

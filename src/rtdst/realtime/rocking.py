@@ -23,17 +23,35 @@ only. The equivalences (``[test] rocking_equivalence``):
   the top floor's antiresonances (zeros of ``e_Nᵀ Z⁻¹ M 1``), stable for a damped building
   but as lightly damped as it (gain 25 at 8 Hz on the paper's S1); a yielding specimen's
   antiresonances move, and that ringing then drives it wrongly, so the poles' damping is
-  raised to ``rocking_damping_floor`` (default 0.05, design §12.8), the static gain kept.
+  raised to ``rocking_damping_floor`` (default 0.05, design §12.8), the static gain kept;
+- ``first_storey`` — the same construction for floor 1: ``K_1(s) = e_1ᵀ Z⁻¹ M h / e_1ᵀ Z⁻¹ M 1``
+  makes storey 1's drift (the base shear) exact for a linear specimen, and its
+  high-frequency gain is ``h_1``, where ``modal``'s is ``h_N``: above the specimen's modes the
+  floors stand still and storey 1 alone drifts by the base motion, so the storey that yields
+  first feels the rocking as on the platform. Its poles are floor 1's antiresonances, damped
+  to the same floor. The floors above are then not exact, and a kinematic correction
+  ``h_i φ̈ − r`` of the readings would be wrong wherever they do not follow the base (at high
+  frequency it leaves ``(h_N − h_1) φ̈`` in the top acceleration); so with this equivalence
+  the readings are corrected *dynamically* by the linear model's difference between the
+  floors' absolute accelerations on the rocking base and on the table::
+
+      Δa(s) = Z(s)⁻¹ (C s + K) (h − 1 K_1(s)) φ̈
+
+  whose quasi-static limit (``Z⁻¹(Cs + K) → I``) is the kinematic ``h φ̈ − r``: for a linear
+  specimen every floor's corrected acceleration is its acceleration on the rocking platform,
+  and a yielding one's is that plus its own departure from the model (design §13.5.5).
 
 Each is a discrete filter (second-order sections, Tustin), stepped once per loop step by
 :func:`rocking_step` (allocates nothing) and applied offline by :meth:`RockingEquivalence.apply`
-to the recorded ``φ̈`` (the test's ``table_target``).
+to the recorded ``φ̈`` (the test's ``table_target``); ``first_storey``'s reading correction is
+a discrete state-space model of the same Tustin discretisation (:class:`ReadingCorrection`,
+stepped by :func:`correction_step`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -42,8 +60,8 @@ from scipy import signal
 
 from rtdst.substructures.building import ShearBuilding
 
-Equivalence = Literal["base_shear", "first_mode", "modal"]
-EQUIVALENCES: tuple[str, ...] = ("base_shear", "first_mode", "modal")
+Equivalence = Literal["base_shear", "first_mode", "modal", "first_storey"]
+EQUIVALENCES: tuple[str, ...] = ("base_shear", "first_mode", "modal", "first_storey")
 
 
 def modal_heights(building: ShearBuilding) -> tuple[np.ndarray, np.ndarray]:
@@ -70,28 +88,84 @@ def _transmission_zeros(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarr
     return z[np.isfinite(z) & (np.abs(z) < 1e12)]
 
 
-def modal_transfer(building: ShearBuilding) -> tuple[np.ndarray, np.ndarray, float]:
-    """``(zeros, poles, gain)`` of the ``modal`` equivalence ``K(s)`` (module docstring), in
-    rad/s: the zeros of the top floor's response to the rocking load (``h φ̈`` per unit
-    mass), the poles those of its response to a translation (``1``), the gain their
-    high-frequency ratio ``h_N`` (both fall off as the top floor's own load over ``s²``)."""
+def _relative_system(building: ShearBuilding) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(A, C_abs, minv)`` of the relative floor motion ``x = [q, q̇]`` under a per-floor base
+    acceleration ``p``: ``ẋ = A x − [0; I] p``, absolute accelerations ``p + q̈ = C_abs x``."""
     n = building.n
     minv = np.diag(1.0 / building.masses)
-    a = np.block([[np.zeros((n, n)), np.eye(n)],
-                  [-minv @ building.stiffness_matrix, -minv @ building.damping_matrix]])
-    top = np.zeros(2 * n)
-    top[n - 1] = 1.0
+    c_abs = np.hstack([-minv @ building.stiffness_matrix, -minv @ building.damping_matrix])
+    a = np.block([[np.zeros((n, n)), np.eye(n)], [c_abs]])
+    return a, c_abs, minv
+
+
+def floor_transfer(building: ShearBuilding, floor: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(zeros, poles, gain)`` of ``K_i(s) = e_iᵀ Z⁻¹ M h / e_iᵀ Z⁻¹ M 1`` for floor index
+    ``floor`` (module docstring), in rad/s: the zeros of floor i's response to the rocking
+    load (``h φ̈`` per unit mass), the poles those of its response to a translation (``1``),
+    the gain their high-frequency ratio ``h_i`` (both fall off as floor i's own load over
+    ``s²``)."""
+    n = building.n
+    a = _relative_system(building)[0]
+    out = np.zeros(2 * n)
+    out[floor] = 1.0
     translation = np.concatenate([np.zeros(n), np.ones(n)])
     rocking = np.concatenate([np.zeros(n), building.heights])
-    return (_transmission_zeros(a, rocking, top), _transmission_zeros(a, translation, top),
-            float(building.heights[-1]))
+    return (_transmission_zeros(a, rocking, out), _transmission_zeros(a, translation, out),
+            float(building.heights[floor]))
+
+
+def modal_transfer(building: ShearBuilding) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(zeros, poles, gain)`` of the ``modal`` equivalence ``K(s)``: :func:`floor_transfer`
+    of the top floor, gain ``h_N``."""
+    return floor_transfer(building, building.n - 1)
+
+
+class ReadingCorrection(NamedTuple):
+    """``first_storey``'s dynamic reading correction ``Δa = Z⁻¹(Cs + K)(h − 1 K_1) φ̈``
+    (module docstring) as a discrete state-space model ``x ← a x + b φ̈``, ``Δa = c x + d φ̈``
+    (Tustin, as the equivalence's sections), its state ``x``, scratch ``work`` and the last
+    step's ``out`` (per floor); empty arrays (``x.size == 0``) for the kinematic correction
+    ``h φ̈ − r``."""
+
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    d: np.ndarray
+    x: np.ndarray
+    work: np.ndarray
+    out: np.ndarray
+
+
+def reading_correction(building: ShearBuilding, zeros: np.ndarray, poles: np.ndarray,
+                       gain: float, dt: float) -> tuple[np.ndarray, ...]:
+    """``(a, b, c, d)`` of the discrete correction for the equivalence ``K = (zeros, poles,
+    gain)`` (rad/s): ``K``'s state space in series with the specimen's relative floor motion
+    under the per-floor base ``p = h φ̈ − 1 K[φ̈]``, output the floors' absolute accelerations,
+    discretised by Tustin at ``dt``."""
+    n = building.n
+    ak, bk, ck, dk = signal.zpk2ss(zeros, poles, gain)
+    ak, bk, ck = np.real(ak), np.real(bk).ravel(), np.real(ck).ravel()
+    dk = float(np.real(np.atleast_1d(dk).ravel()[0]))
+    ab, c_abs, _ = _relative_system(building)
+    nk = ak.shape[0]
+    ones, h = np.ones(n), np.asarray(building.heights, float)
+    load = np.vstack([np.zeros((n, n)), -np.eye(n)])  # ẋ_b = A x_b − [0; I] p
+    a = np.block([[ak, np.zeros((nk, 2 * n))],
+                  [-load @ np.outer(ones, ck), ab]])
+    b = np.concatenate([bk, load @ (h - dk * ones)])
+    c = np.hstack([np.zeros((n, nk)), c_abs])
+    ad, bd, cd, dd, _ = signal.cont2discrete((a, b[:, None], c, np.zeros((n, 1))), dt,
+                                             method="bilinear")
+    return (np.ascontiguousarray(ad), np.ascontiguousarray(bd[:, 0]), np.ascontiguousarray(cd),
+            np.ascontiguousarray(dd[:, 0]))
 
 
 @dataclass(frozen=True)
 class RockingEquivalence:
     """One equivalence as a discrete filter: ``name``, second-order sections ``sos``
     (``scipy.signal`` layout, ``(n, 6)``), the static gain ``kappa`` (m), the building's
-    modal ``(ω_n, κ_n)`` and the ``modal`` filter's ``damping_floor``, for the record."""
+    modal ``(ω_n, κ_n)``, the filtered equivalences' ``damping_floor``, for the record, and
+    the reading correction's discrete ``(a, b, c, d)`` (``first_storey``; empty: kinematic)."""
 
     name: str
     sos: np.ndarray
@@ -99,17 +173,19 @@ class RockingEquivalence:
     omega: np.ndarray
     kappa_modes: np.ndarray
     damping_floor: float = 0.0
+    correction: tuple[np.ndarray, ...] = ()
 
     @classmethod
     def design(cls, building: ShearBuilding, name: str, dt: float,
                damping_floor: float = 0.0) -> RockingEquivalence:
         """The equivalence ``name`` (:data:`EQUIVALENCES`) for ``building`` at step ``dt``;
-        ``modal``'s poles damped to at least ``damping_floor`` (0: the exact ``K(s)``), its
-        static gain kept."""
+        ``modal``'s and ``first_storey``'s poles damped to at least ``damping_floor`` (0: the
+        exact ``K(s)``), the static gain kept."""
         if name not in EQUIVALENCES:
             raise ValueError(f"test.rocking_equivalence: unknown {name!r}; choose one of "
                              f"{', '.join(EQUIVALENCES)}")
         omega, kappa_modes = modal_heights(building)
+        correction: tuple[np.ndarray, ...] = ()
         if name == "base_shear":
             sos = _static(building.kappa)
         elif name == "first_mode":
@@ -118,22 +194,25 @@ class RockingEquivalence:
                                  "by a translation; no first-mode equivalence height")
             sos = _static(float(kappa_modes[0]))
         else:
-            zeros, poles, gain = modal_transfer(building)
+            floor = building.n - 1 if name == "modal" else 0
+            zeros, poles, gain = floor_transfer(building, floor)
             if poles.size and float(poles.real.max()) >= 0.0:
                 raise ValueError(
-                    f"building {building.name!r}: the modal rocking equivalence needs a damped "
-                    f"building (its top floor's antiresonances are the filter's poles; one is "
-                    f"at Re s = {poles.real.max():.3g} rad/s); use rocking_equivalence = "
-                    "'base_shear' or give the building damping")
+                    f"building {building.name!r}: the {name} rocking equivalence needs a "
+                    f"damped building (floor {floor + 1}'s antiresonances are the filter's "
+                    f"poles; one is at Re s = {poles.real.max():.3g} rad/s); use "
+                    "rocking_equivalence = 'base_shear' or give the building damping")
             poles, gain = _damped(zeros, poles, gain, damping_floor)
             if building.n == 1:
                 sos = _static(gain)
             else:
                 z, p, k = signal.bilinear_zpk(zeros, poles, gain, fs=1.0 / dt)
                 sos = signal.zpk2sos(z, p, k)
+            if name == "first_storey":
+                correction = reading_correction(building, zeros, poles, gain, dt)
         return cls(name, np.ascontiguousarray(sos, dtype=float),
                    float(np.real(signal.sosfreqz(sos, worN=[0.0])[1][0])), omega, kappa_modes,
-                   damping_floor if name == "modal" else 0.0)
+                   damping_floor if name in ("modal", "first_storey") else 0.0, correction)
 
     def new_state(self) -> np.ndarray:
         """A filter state at rest, ``(n_sections, 2)``."""
@@ -142,6 +221,26 @@ class RockingEquivalence:
     def apply(self, rocking: np.ndarray) -> np.ndarray:
         """``r = K[φ̈]`` of a whole recorded ``φ̈`` history, from rest (as the loop steps it)."""
         return signal.sosfilt(self.sos, np.asarray(rocking, dtype=float))
+
+    def new_correction(self) -> ReadingCorrection:
+        """The reading correction's arrays, at rest (empty for the kinematic one)."""
+        if not self.correction:
+            return ReadingCorrection(np.zeros((0, 0)), np.zeros(0), np.zeros((0, 0)),
+                                     np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0))
+        a, b, c, d = self.correction
+        return ReadingCorrection(a, b, c, d, np.zeros(b.size), np.zeros(b.size),
+                                 np.zeros(d.size))
+
+    def correct(self, heights: np.ndarray, rocking: np.ndarray) -> np.ndarray:
+        """The readings' correction ``(steps, floors)`` of a whole ``φ̈`` history from rest, as
+        the loop applies it to the floors at ``heights`` (m): the kinematic ``h φ̈ − K[φ̈]``,
+        or for ``first_storey`` the dynamic ``Δa`` (module docstring)."""
+        rocking = np.asarray(rocking, dtype=float)
+        if not self.correction:
+            return np.asarray(heights, float)[None, :] * rocking[:, None] - \
+                self.apply(rocking)[:, None]
+        a, b, c, d = self.correction
+        return signal.dlsim((a, b[:, None], c, d[:, None], 1.0), rocking)[1]
 
     def response(self, omega: np.ndarray, dt: float) -> np.ndarray:
         """The discrete filter's complex gain at circular frequencies ``omega`` (rad/s)."""
@@ -166,6 +265,25 @@ def _damped(zeros: np.ndarray, poles: np.ndarray, gain: float, floor: float
 def _static(kappa: float) -> np.ndarray:
     """A pure gain as one second-order section."""
     return np.array([[kappa, 0.0, 0.0, 1.0, 0.0, 0.0]])
+
+
+@njit(cache=True, nogil=True)
+def correction_step(corr, rocking):
+    """One step of :class:`ReadingCorrection` ``corr`` on ``φ̈``: ``corr.out[i]`` ← floor i's
+    ``Δa``, ``corr.x`` advanced in place (``corr.work`` scratch)."""
+    a, b, c, d, x, work, out = corr.a, corr.b, corr.c, corr.d, corr.x, corr.work, corr.out
+    for i in range(out.size):
+        acc = d[i] * rocking
+        for j in range(x.size):
+            acc += c[i, j] * x[j]
+        out[i] = acc
+    for i in range(x.size):
+        acc = b[i] * rocking
+        for j in range(x.size):
+            acc += a[i, j] * x[j]
+        work[i] = acc
+    for i in range(x.size):
+        x[i] = work[i]
 
 
 @njit(cache=True, nogil=True)
