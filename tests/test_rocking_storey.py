@@ -23,25 +23,17 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from rtdst.config import Building, paper_config, with_overrides
+from rtdst.config import paper_config, with_overrides
 from rtdst.lab.factory import specimen_for
 from rtdst.lab.virtual import VirtualLab
 from rtdst.realtime.rocking import RockingEquivalence, floor_transfer, modal_heights
 from rtdst.results import compare
-from rtdst.substructures.building import build_building
 from rtdst.workflow import build, excitation_for, run_test, simulate
-
-M, K, H = 1000.0, 1.0e6, 0.5
-DT = 1.0 / 1024
-
-
-def _two_storey(damping: float = 0.02):
-    return build_building(Building(name="B", role="physical", floor_masses=[M, M],
-                                   storey_heights=[H, H], storey_stiffness=[K, K],
-                                   damping_ratio=damping))
+from test_rocking import DT, ZERO_DELAY, H, K, M, _two_storey
 
 
 def _closed_form(b, s: np.ndarray) -> np.ndarray:
+    """``K_1(s)`` of the module docstring with the building's Rayleigh coefficients."""
     c = b.damping_matrix
     a1 = -c[0, 1] / K
     a0 = (c[1, 1] - a1 * K) / M
@@ -153,15 +145,6 @@ def test_the_kinematic_equivalences_correct_by_h_phi_less_r():
         np.testing.assert_allclose(eq.correct(b.heights, phi),
                                    b.heights[None, :] * phi[:, None] - eq.apply(phi)[:, None],
                                    rtol=0, atol=1e-15)
-
-
-#: the model method on a zero-delay table model: nothing to compensate on an ideal table
-ZERO_DELAY = {"ground_motion.record": "artificial", "ground_motion.duration": 12.0,
-              "test.table_model.poles": [], "test.table_model.zeros": [],
-              "test.table_model.highpass": [], "test.table_model.delay": 0.0,
-              "test.table_model.gain": 1.0,
-              "test.compensation.adaptive_delay": False,
-              "test.compensation.model.disturbance_ratio": 0.0}
 
 
 @pytest.mark.parametrize("criterion", ["participation", "platform"])
