@@ -627,7 +627,7 @@ def test_platform_criterion_refuses_to_drop_the_static_correction() -> None:
         Reduction(criterion="platform", static_correction=False)
     assert Reduction(criterion="participation").corrected is False
     assert Reduction(criterion="platform").corrected is True
-    assert Reduction().corrected is False  # the default is the paper's criterion
+    assert Reduction().corrected is True  # the default is the platform criterion
 
 
 def test_reduction_reports_its_progress() -> None:

@@ -23,8 +23,10 @@ def _private_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("RTDST_CACHE_DIR", str(tmp_path / "cache"))
 
 
-def _config(pga_g: float, criterion: str = "platform", element_size: float = 1.0):
-    return with_overrides(paper_config(), {
+def _config(pga_g: float, criterion: str | None = None, element_size: float = 1.0):
+    """The 2-D case; ``criterion`` None: the default one (``"platform"``)."""
+    over = {} if criterion is None else {"reduction.criterion": criterion}
+    return with_overrides(paper_config(), {**over,
         "soil.dimension": 2,
         "soil.element_size": element_size,
         "soil.lateral_boundary": "tied",
@@ -32,7 +34,6 @@ def _config(pga_g: float, criterion: str = "platform", element_size: float = 1.0
         "ground_motion.excitation": "uniform",
         "ground_motion.pga_g": pga_g,
         "buildings[0].role": "numerical",
-        "reduction.criterion": criterion,
     })
 
 
@@ -54,6 +55,7 @@ def test_default_reduction_matches_the_full_order_soil_over_the_whole_record(
     from rtdst.workflow import build, excitation_for, simulate
 
     cfg = _config(pga_g, element_size=element_size)
+    assert cfg.reduction.criterion == "platform"
     model = build(cfg)
     exc = excitation_for(model)
     assert exc.time[-1] > 30.0                                  # the whole record

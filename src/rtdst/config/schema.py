@@ -84,17 +84,18 @@ class Soil(_Section):
 class Reduction(_Section):
     """Modal reduction of D (design §2.1, §13, paper Eq. 1–3).
 
-    ``criterion = "participation"`` (default) is the paper's: the modes of largest
-    x-participation up to ``target_participation`` (or ``modes``). ``"platform"`` keeps those
-    and the modes that bound the platforms' dynamic flexibility error up to ``band_hz`` within
-    ``flexibility_tolerance`` of their static flexibility, and adds the static correction
-    (exact static flexibility ``T K⁻¹ Tᵀ``); ``static_correction`` then cannot be false.
+    ``criterion = "platform"`` (default) keeps the paper's modes of largest x-participation up
+    to ``target_participation`` (or ``modes``) and the modes that bound the platforms' dynamic
+    flexibility error up to ``band_hz`` within ``flexibility_tolerance`` of their static
+    flexibility, and adds the static correction (exact static flexibility ``T K⁻¹ Tᵀ``);
+    ``static_correction`` then cannot be false. ``"participation"`` is the paper's choice,
+    those modes alone (design §13.1, §13.5.5).
     ``static_correction = None`` follows the criterion (on for "platform", off otherwise).
     ``solver``: block Krylov from the loads (default) or shift-invert Lanczos on the lowest
     modes (design §13.2); a fixed ``modes`` count always uses Lanczos.
     """
 
-    criterion: Literal["platform", "participation"] = "participation"
+    criterion: Literal["platform", "participation"] = "platform"
     target_participation: Annotated[float, Field(gt=0.0, le=1.0)] = 0.95
     modes: Count | None = None
     max_candidates: Count = 400
@@ -432,13 +433,13 @@ class RealTimeTest(_Section):
     """The real-time test (paper §3.4, design §2.5, §2.7).
 
     ``rocking_equivalence`` how the horizontal table stands in for the platform's rocking
-    (design §2.7, ``rtdst.realtime.rocking``): ``modal`` (default) a filter on φ̈ exact for
-    the top floor of a linear specimen, ``κ_n`` at each mode, its poles damped to at least
-    ``rocking_damping_floor`` (0 = exact; design §12.8); ``base_shear`` the paper's
-    ``κ = Σ m h / Σ m``; ``first_mode`` ``κ_1``; ``first_storey`` a filter on φ̈ exact for
-    storey 1's drift (high-frequency gain ``h_1``, static gain κ, its poles damped to the same
-    floor) with the readings corrected by the linear model's difference between the rocking
-    base and the table (design §13.5.5). Ignored by a lab that applies the rocking.
+    (design §2.7, ``rtdst.realtime.rocking``): ``first_storey`` (default) a filter on φ̈ exact
+    for storey 1's drift of a linear specimen (high-frequency gain ``h_1``, static gain κ),
+    with the readings corrected by the linear model's difference between the rocking base and
+    the table (design §13.5.5); ``modal`` a filter on φ̈ exact for the top floor, ``κ_n`` at
+    each mode, readings corrected by ``h φ̈ − r`` (design §12.8); both filters' poles damped to
+    at least ``rocking_damping_floor`` (0 = exact); ``base_shear`` the paper's
+    ``κ = Σ m h / Σ m``; ``first_mode`` ``κ_1``. Ignored by a lab that applies the rocking.
     ``residual_lowpass`` corner (Hz) of a 2nd-order Butterworth low-pass on the ``stabilised``
     coupling's residual, the measured floor accelerations less the model's, which enters the
     soil one step late (design §13.5.3); 0 = off (default).
@@ -446,7 +447,8 @@ class RealTimeTest(_Section):
 
     coupling: Literal["paper", "stabilised"] = "stabilised"
     residual_lowpass: Annotated[float, Field(ge=0.0)] = 0.0
-    rocking_equivalence: Literal["modal", "base_shear", "first_mode", "first_storey"] = "modal"
+    rocking_equivalence: Literal["first_storey", "modal", "base_shear", "first_mode"] = (
+        "first_storey")
     rocking_damping_floor: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.05
     lab: Literal["virtual", "ideal", "replay", "network"] = "virtual"
     replay_file: str | None = None

@@ -718,7 +718,7 @@ class PartitionedTest:
                  coupling: Coupling = "stabilised", compensation: Compensation | None = None,
                  table_model: object | None = None, limits: TableLimits | None = None,
                  force: bool = False,
-                 rocking: tuple[Equivalence, float] = ("modal", 0.05),
+                 rocking: tuple[Equivalence, float] = ("first_storey", 0.05),
                  residual_lowpass: float = 0.0) -> None:
         self.physical = _physical_of(model)
         self.model, self.excitation, self.lab, self.coupling = model, excitation, lab, coupling

@@ -12,7 +12,7 @@ only. The equivalences (``[test] rocking_equivalence``):
 - ``base_shear`` — the paper's: ``r = κ φ̈``, ``κ = Σ m_i h_i / Σ m_i`` (equal rigid base
   shear);
 - ``first_mode`` — ``r = κ_1 φ̈``;
-- ``modal`` (default) — ``r = K(s)[φ̈]`` with the transfer function that makes the top floor's
+- ``modal`` — ``r = K(s)[φ̈]`` with the transfer function that makes the top floor's
   response to the translation equal to its response to the rocking::
 
       K(s) = e_Nᵀ Z(s)⁻¹ M h / e_Nᵀ Z(s)⁻¹ M 1 = Σ_n Φ_Nn Γ_n κ_n H_n(s) / Σ_n Φ_Nn Γ_n H_n(s)
@@ -24,16 +24,17 @@ only. The equivalences (``[test] rocking_equivalence``):
   but as lightly damped as it (gain 25 at 8 Hz on the paper's S1); a yielding specimen's
   antiresonances move, and that ringing then drives it wrongly, so the poles' damping is
   raised to ``rocking_damping_floor`` (default 0.05, design §12.8), the static gain kept;
-- ``first_storey`` — the same construction for floor 1: ``K_1(s) = e_1ᵀ Z⁻¹ M h / e_1ᵀ Z⁻¹ M 1``
-  makes storey 1's drift (the base shear) exact for a linear specimen, and its
-  high-frequency gain is ``h_1``, where ``modal``'s is ``h_N``: above the specimen's modes the
-  floors stand still and storey 1 alone drifts by the base motion, so the storey that yields
-  first feels the rocking as on the platform. Its poles are floor 1's antiresonances, damped
-  to the same floor. The floors above are then not exact, and a kinematic correction
-  ``h_i φ̈ − r`` of the readings would be wrong wherever they do not follow the base (at high
-  frequency it leaves ``(h_N − h_1) φ̈`` in the top acceleration); so with this equivalence
-  the readings are corrected *dynamically* by the linear model's difference between the
-  floors' absolute accelerations on the rocking base and on the table::
+- ``first_storey`` (default) — the same construction for floor 1,
+  ``K_1(s) = e_1ᵀ Z⁻¹ M h / e_1ᵀ Z⁻¹ M 1``, makes storey 1's drift (the base shear) exact
+  for a linear specimen; ``K_1(0) = κ`` and its high-frequency gain is ``h_1``, where
+  ``modal``'s is ``h_N``: above the specimen's modes the floors stand still and storey 1
+  alone drifts by the base motion, so the storey that yields first feels the rocking as on
+  the platform. Its poles are floor 1's antiresonances, damped to the same floor. The floors
+  above are then not exact, and a kinematic correction ``h_i φ̈ − r`` of the readings would
+  be wrong wherever they do not follow the base (at high frequency it leaves
+  ``(h_N − h_1) φ̈`` in the top acceleration); so with this equivalence the readings are
+  corrected *dynamically* by the linear model's difference between the floors' absolute
+  accelerations on the rocking base and on the table::
 
       Δa(s) = Z(s)⁻¹ (C s + K) (h − 1 K_1(s)) φ̈
 
