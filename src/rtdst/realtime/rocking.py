@@ -137,28 +137,50 @@ class ReadingCorrection(NamedTuple):
     out: np.ndarray
 
 
-def reading_correction(building: ShearBuilding, zeros: np.ndarray, poles: np.ndarray,
-                       gain: float, dt: float) -> tuple[np.ndarray, ...]:
-    """``(a, b, c, d)`` of the discrete correction for the equivalence ``K = (zeros, poles,
-    gain)`` (rad/s): ``K``'s state space in series with the specimen's relative floor motion
-    under the per-floor base ``p = h φ̈ − 1 K[φ̈]``, output the floors' absolute accelerations,
-    discretised by Tustin at ``dt``."""
+def _sections_state_space(sos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                     float]:
+    """``(a, b, c, d)`` of second-order sections in series, each section's state that of the
+    transposed direct form II (``scipy.signal.sosfilt``, :func:`rocking_step`)."""
+    ns = sos.shape[0]
+    a, b = np.zeros((2 * ns, 2 * ns)), np.zeros(2 * ns)
+    c_in, d_in = np.zeros(2 * ns), 1.0  # the current section's input = c_in · x + d_in · u
+    for i, (b0, b1, b2, _, a1, a2) in enumerate(sos):
+        j = 2 * i
+        # y = s0 + b0 x;  s0' = b1 x − a1 y + s1;  s1' = b2 x − a2 y
+        c_out = b0 * c_in
+        c_out[j] += 1.0
+        d_out = b0 * d_in
+        a[j] += b1 * c_in - a1 * c_out
+        a[j, j + 1] += 1.0
+        a[j + 1] += b2 * c_in - a2 * c_out
+        b[j] = b1 * d_in - a1 * d_out
+        b[j + 1] = b2 * d_in - a2 * d_out
+        c_in, d_in = c_out, d_out
+    return a, b, c_in, float(d_in)
+
+
+def reading_correction(building: ShearBuilding, sos: np.ndarray, dt: float
+                       ) -> tuple[np.ndarray, ...]:
+    """``(a, b, c, d)`` of the discrete correction for the equivalence's discrete sections
+    ``sos``: ``K``'s state space in series with the specimen's relative floor motion under
+    the per-floor base ``p = h φ̈ − 1 K[φ̈]`` (Tustin at ``dt``, as the sections), output the
+    floors' absolute accelerations. Joined in discrete time — the Tustin map of a series
+    connection is the series of the maps — with the sections' own states (transposed direct
+    form II, as :func:`rocking_step`), whose coefficients are of order one."""
     n = building.n
-    ak, bk, ck, dk = signal.zpk2ss(zeros, poles, gain)
-    ak, bk, ck = np.real(ak), np.real(bk).ravel(), np.real(ck).ravel()
-    dk = float(np.real(np.atleast_1d(dk).ravel()[0]))
+    ak, bk, ck, dk = _sections_state_space(sos)
     ab, c_abs, _ = _relative_system(building)
-    nk = ak.shape[0]
-    ones, h = np.ones(n), np.asarray(building.heights, float)
     load = np.vstack([np.zeros((n, n)), -np.eye(n)])  # ẋ_b = A x_b − [0; I] p
-    a = np.block([[ak, np.zeros((nk, 2 * n))],
-                  [-load @ np.outer(ones, ck), ab]])
-    b = np.concatenate([bk, load @ (h - dk * ones)])
-    c = np.hstack([np.zeros((n, nk)), c_abs])
-    ad, bd, cd, dd, _ = signal.cont2discrete((a, b[:, None], c, np.zeros((n, 1))), dt,
-                                             method="bilinear")
-    return (np.ascontiguousarray(ad), np.ascontiguousarray(bd[:, 0]), np.ascontiguousarray(cd),
-            np.ascontiguousarray(dd[:, 0]))
+    abd, bbd, cbd, dbd, _ = signal.cont2discrete((ab, load, c_abs, np.zeros((n, n))), dt,
+                                                 method="bilinear")
+    ones, h = np.ones(n), np.asarray(building.heights, float)
+    nk = ak.shape[0]
+    a = np.block([[ak, np.zeros((nk, 2 * n))], [-np.outer(bbd @ ones, ck), abd]])
+    b = np.concatenate([bk, bbd @ (h - dk * ones)])
+    c = np.hstack([-np.outer(dbd @ ones, ck), cbd])
+    d = dbd @ (h - dk * ones)
+    return (np.ascontiguousarray(a), np.ascontiguousarray(b), np.ascontiguousarray(c),
+            np.ascontiguousarray(d))
 
 
 @dataclass(frozen=True)
@@ -210,7 +232,7 @@ class RockingEquivalence:
                 z, p, k = signal.bilinear_zpk(zeros, poles, gain, fs=1.0 / dt)
                 sos = signal.zpk2sos(z, p, k)
             if name == "first_storey":
-                correction = reading_correction(building, zeros, poles, gain, dt)
+                correction = reading_correction(building, sos, dt)
         return cls(name, np.ascontiguousarray(sos, dtype=float),
                    float(np.real(signal.sosfreqz(sos, worN=[0.0])[1][0])), omega, kappa_modes,
                    damping_floor if name in ("modal", "first_storey") else 0.0, correction)
