@@ -1,16 +1,18 @@
 """The lab server's message path compiled (design §11.9): wait, read, decode, answer.
 
-Between two controller ticks the real-time TCP server (:mod:`~rtdst.lab.network.server`)
-waits in one call of :func:`serve_until`, a numba kernel that calls libc (``ppoll``,
-``recvmsg``, ``send``, ``clock_gettime``) through ctypes: a burst ``commitState,
+Between two controller ticks the real-time server (:mod:`~rtdst.lab.network.server`) waits in
+one call of :func:`serve_until`, a numba kernel that calls libc (``ppoll``, ``recvmsg``,
+``send``/``sendto``, ``clock_gettime``) through ctypes: over TCP a burst ``commitState,
 setTrialResponse, getDaqResponse`` is read with its kernel receive stamp, decoded in place and
-answered without returning to Python. The kernel handles only the ordinary messages — the
-ignored actions (open, setup, execute, commitState), a finite ``setTrialResponse`` and
-``getDaqResponse`` — and hands everything else back to the Python path *unconsumed*, at the
-front of the inbox: a garbled or unknown action, a non-finite command, the single and matrix
-gets, DIE/shutdown, an end of stream, a read or send error, a signal, a second client at the
-listener. The Python path then does exactly what it always did (its messages, its faults),
-so the kernel changes the speed of the ordinary step and nothing else.
+answered without returning to Python; over UDP each datagram is, once its source is the
+client's and its size a message's (anything else, :data:`ODD_DATAGRAM`, goes to Python: a
+stranger is refused with a message, a wrong size ends the session). The kernel handles only the
+ordinary messages — the ignored actions (open, setup, execute, commitState), a finite
+``setTrialResponse`` and ``getDaqResponse`` — and hands everything else back to the Python path
+*unconsumed*, at the front of the inbox: a garbled or unknown action, a non-finite command, the
+single and matrix gets, DIE/shutdown, an end of stream, a read or send error, a signal, a
+second client at the listener. The Python path then does exactly what it always did (its
+messages, its faults), so the kernel changes the speed of the ordinary step and nothing else.
 
 The bookkeeping of an update (:func:`record_update`: late updates, the predictor–corrector's
 target) and of a reply (:func:`fill_reply`) are the same compiled functions on both paths.
@@ -22,6 +24,8 @@ elsewhere :data:`AVAILABLE` is false and the server keeps its Python path.
 from __future__ import annotations
 
 import ctypes
+import os
+import socket
 import struct
 import sys
 
@@ -33,22 +37,24 @@ from rtdst.lab.network.channels import fill_daq, read_ctrl
 #: the compiled path can run here
 AVAILABLE = sys.platform == "linux" and struct.calcsize("P") == 8
 
-# int64 session state shared by the Python path and the kernel
+# int64 session state shared by the Python path and the kernels: the messages', then the
+# controller's (rtdst.lab.network.controller)
 (HAVE, HAS_UPDATE, T_DEAD, T_UPDATE, UPDATES, LATE, TICKS_SINCE_UPDATE, N_GAPS, LATE_NS, ARRIVAL,
- SENT) = range(11)
-N_STATE = 11
+ SENT, TICK, DEADLINE, RESUMED, T_START, OVERRUNS, LAB_CODE, GAP) = range(18)
+N_STATE = 18
 # float64 session state
 TARGET, PREV_TARGET, START, COMMAND = range(4)
 MAX_GAPS = 1000  # late gaps kept (ms)
 
 # what serve_until returns
-WAITED, FALLBACK, LISTENER, SEND_FAILED = 0, 1, 2, 3
+WAITED, FALLBACK, LISTENER, SEND_FAILED, ODD_DATAGRAM = 0, 1, 2, 3, 4
 
 _SOL_SOCKET, _SCM_TIMESTAMPNS = 1, 35
 _POLLIN = 1
 _MSG_DONTWAIT = 0x40
-_CLOCK_REALTIME, _CLOCK_MONOTONIC = 0, 1
+_CLOCK_REALTIME, CLOCK_MONOTONIC = 0, 1
 _IGNORED = (1.0, 2.0, 4.0, 5.0)  # open, setup, execute, commitState: nothing to do
+_TFD_NONBLOCK_CLOEXEC, _TFD_TIMER_ABSTIME = 0o4000 | 0o2000000, 1
 
 
 def _libc_functions():
@@ -57,7 +63,11 @@ def _libc_functions():
     spec = {"ppoll": ([size, ctypes.c_ulong, size, size], ctypes.c_int),
             "recvmsg": ([ctypes.c_int, size, ctypes.c_int], ssize),
             "send": ([ctypes.c_int, size, size, ctypes.c_int], ssize),
-            "clock_gettime": ([ctypes.c_int, size], ctypes.c_int)}
+            "sendto": ([ctypes.c_int, size, size, ctypes.c_int, size, ctypes.c_uint], ssize),
+            "clock_gettime": ([ctypes.c_int, size], ctypes.c_int),
+            "read": ([ctypes.c_int, size, size], ssize),
+            "timerfd_create": ([ctypes.c_int, ctypes.c_int], ctypes.c_int),
+            "timerfd_settime": ([ctypes.c_int, ctypes.c_int, size, size], ctypes.c_int)}
     out = []
     for name, (argtypes, restype) in spec.items():  # pointers passed as addresses (size_t)
         f = getattr(libc, name)
@@ -67,7 +77,8 @@ def _libc_functions():
 
 
 if AVAILABLE:
-    _ppoll, _recvmsg, _send, _clock_gettime = _libc_functions()
+    (_ppoll, _recvmsg, _send, _sendto, _clock_gettime, _read, _timerfd_create,
+     _timerfd_settime) = _libc_functions()
 
 
 @njit(cache=True, nogil=True)
@@ -121,7 +132,8 @@ def fill_reply(tx: np.ndarray, ext: np.ndarray, dest: np.ndarray, factor: np.nda
 # the kernels that call libc hold ctypes function pointers: numba cannot cache them on disk,
 # they are compiled when the server starts (fastpath.warmup, before it listens)
 @njit(nogil=True)
-def _now(clock: int, ts: np.ndarray) -> int:
+def now_ns(clock: int, ts: np.ndarray) -> int:
+    """``clock_gettime(clock)`` in ns (``ts`` a 2-slot int64 scratch)."""
     _clock_gettime(clock, ts.ctypes.data)
     return ts[0] * 1_000_000_000 + ts[1]
 
@@ -132,57 +144,76 @@ def serve_until(deadline: int, fds: np.ndarray, nfds: int, inbox: np.ndarray,
                 control: np.ndarray, ts: np.ndarray, ist: np.ndarray, fst: np.ndarray,
                 gaps: np.ndarray, src: np.ndarray, ctrl_code: np.ndarray,
                 ctrl_factor: np.ndarray, tx: np.ndarray, ext: np.ndarray,
-                daq_dest: np.ndarray, daq_factor: np.ndarray) -> int:
-    """Serve ordinary messages on the connection ``fds[0]`` until ``deadline`` (perf-counter
-    ns; returns :data:`WAITED`; a deadline passed: what is there now, without waiting), or
-    hand back to Python (:data:`FALLBACK`: the message at the
-    front of the inbox, ``ist[HAVE]`` bytes there, came at ``ist[ARRIVAL]``;
-    :data:`LISTENER`: a client at the listener ``fds[2]``; :data:`SEND_FAILED`: the reply's
-    first ``ist[SENT]`` bytes went out).
+                daq_dest: np.ndarray, daq_factor: np.ndarray, addr: np.ndarray) -> int:
+    """Serve ordinary messages on ``fds[0]`` until ``deadline`` (perf-counter ns; returns
+    :data:`WAITED`; a deadline passed: what is there now, without waiting), or hand back to
+    Python (:data:`FALLBACK`: the message at the front of the inbox, ``ist[HAVE]`` bytes
+    there, came at ``ist[ARRIVAL]``; :data:`LISTENER`: a client at the listener ``fds[2]``;
+    :data:`SEND_FAILED`: the reply's first ``ist[SENT]`` bytes went out; :data:`ODD_DATAGRAM`:
+    a datagram of ``ist[HAVE]`` bytes from another address or of the wrong size, read and
+    not handled, its source ``addr[:2]``).
 
-    ``fds`` is a ``struct pollfd[nfds]`` as int32 pairs ``[fd, events | revents << 16]``;
+    ``fds`` is a ``struct pollfd[3]`` as int32 pairs ``[fd, events | revents << 16]``: the
+    connection or UDP socket, the TCP listener, the tick timer (a periodic timerfd expiring
+    at every ``deadline`` the caller waits for; negative fds absent). With the timer a wait
+    sleeps, without a timeout of its own, until a message or the timer's expiry (which
+    returns :data:`WAITED`): no timer is armed and cancelled for each message (design
+    §11.10). ``nfds`` is 3;
     ``msghdr``/``iov``/``control``/``ts`` scratch for ``recvmsg`` and the clocks; ``inbox``
-    the float64 view of ``inbox_bytes`` (``_INBOX`` messages of ``nb`` bytes); the rest the
-    session's state and channel map."""
+    the float64 view of ``inbox_bytes`` (TCP ``_INBOX`` messages of ``nb`` bytes, UDP one and
+    a spare byte); the rest the session's state and channel map. ``addr`` (int64[4]): empty
+    for TCP; for UDP a ``sockaddr_in`` for each datagram's source, then the client's (replies
+    go there, and a datagram from elsewhere is not the client's)."""
     nd = nb // 8
     cap = inbox_bytes.size
+    udp = addr.size == 4
     fds_p = fds.ctypes.data
     tsp = ts.ctypes.data
+    timer = fds[4] >= 0
     msghdr[2] = iov.ctypes.data
     msghdr[3] = 1
     msghdr[4] = control.ctypes.data
     while True:
-        left = max(deadline - _now(_CLOCK_MONOTONIC, ts), 0)  # past: one look, no wait
+        left = max(deadline - now_ns(CLOCK_MONOTONIC, ts), 0)  # past: one look, no wait
         ts[0] = left // 1_000_000_000
         ts[1] = left % 1_000_000_000
         for i in range(nfds):
             fds[2 * i + 1] = _POLLIN
-        r = _ppoll(fds_p, nfds, tsp, 0)
+        r = _ppoll(fds_p, nfds, 0 if timer and left > 0 else tsp, 0)  # 0: no timeout
         if r < 0:  # a signal: Python's handler runs on the way back
-            ist[ARRIVAL] = _now(_CLOCK_MONOTONIC, ts)
+            ist[ARRIVAL] = now_ns(CLOCK_MONOTONIC, ts)
             return FALLBACK
+        if timer and fds[5] >> 16 != 0:  # the tick is due (messages wait for the next look)
+            _read(fds[4], ts.ctypes.data, 8)
+            return WAITED
         if r == 0:
             if left == 0:
                 return WAITED
             continue
-        if nfds > 1 and fds[3] >> 16 != 0:
+        if fds[3] >> 16 != 0:
             return LISTENER
         if fds[1] >> 16 == 0:
             continue
         have = ist[HAVE]
         iov[0] = inbox_bytes.ctypes.data + have
         iov[1] = cap - have
+        if udp:
+            msghdr[0] = addr.ctypes.data  # the source of the datagram
+            msghdr[1] = 16
         msghdr[5] = control.size * 8
         msghdr[6] = 0
         n = _recvmsg(fds[0], msghdr.ctypes.data, _MSG_DONTWAIT)
-        now = _now(_CLOCK_MONOTONIC, ts)
+        now = now_ns(CLOCK_MONOTONIC, ts)
         stamp = 0
         if n > 0 and msghdr[5] >= 32 and control[1] == _SOL_SOCKET + (_SCM_TIMESTAMPNS << 32):
             stamp = control[2] * 1_000_000_000 + control[3]
-        ist[ARRIVAL] = arrival_from_stamp(stamp, _now(_CLOCK_REALTIME, ts) - now, now,
+        ist[ARRIVAL] = arrival_from_stamp(stamp, now_ns(_CLOCK_REALTIME, ts) - now, now,
                                           ist[T_DEAD])
         if n <= 0:  # end of stream, reset, nothing after all: the Python path says which
             return FALLBACK
+        if udp and (n != nb or addr[0] != addr[2] or addr[1] != addr[3]):
+            ist[HAVE] = n
+            return ODD_DATAGRAM
         have += n
         ist[HAVE] = have
         k = 0
@@ -197,12 +228,15 @@ def serve_until(deadline: int, fds: np.ndarray, nfds: int, inbox: np.ndarray,
             elif action == 6.0:
                 fill_reply(tx, ext, daq_dest, daq_factor, 0, tx.size)
                 sent = 0
+                if udp:  # a datagram goes whole or not at all
+                    s = _sendto(fds[0], tx.ctypes.data, nb, 0, addr.ctypes.data + 16, 16)
+                    sent = nb if s == nb else 0
                 while sent < nb:
                     s = _send(fds[0], tx.ctypes.data + sent, nb - sent, 0)
                     if s <= 0:
                         break
                     sent += s
-                ist[T_DEAD] = _now(_CLOCK_MONOTONIC, ts)
+                ist[T_DEAD] = now_ns(CLOCK_MONOTONIC, ts)
                 if sent < nb:
                     ist[SENT] = sent
                     k += 1
@@ -226,36 +260,69 @@ def _shift(inbox_bytes: np.ndarray, used: int, have: int, ist: np.ndarray) -> No
 
 
 class CompiledPath:
-    """The scratch a session's :func:`serve_until` needs, made once per session."""
+    """The scratch a session's :func:`serve_until` needs, made once per session: for TCP the
+    connection and the listener, for UDP the socket and the client's address ``peer``."""
 
-    def __init__(self, conn_fd: int, listener_fd: int | None) -> None:
-        self.fds = np.zeros(4, np.int32)
-        self.fds[0] = conn_fd
-        self.nfds = 1
-        if listener_fd is not None:
-            self.fds[2] = listener_fd
-            self.nfds = 2
+    def __init__(self, conn_fd: int, listener_fd: int | None,
+                 peer: tuple[str, int] | None = None) -> None:
+        self.fds = np.array([conn_fd, 0, -1 if listener_fd is None else listener_fd, 0, -1, 0],
+                            np.int32)
+        self.nfds = 3
         self.msghdr = np.zeros(7, np.int64)
         self.iov = np.zeros(2, np.int64)
         self.control = np.zeros(8, np.int64)
         self.ts = np.zeros(2, np.int64)
+        self.addr = np.zeros(0 if peer is None else 4, np.int64)
+        if peer is not None:
+            self.addr[2:] = np.frombuffer(sockaddr_in(*peer), np.int64)
+
+    def arm_ticks(self, first_ns: int, period_ns: int) -> None:
+        """The tick timer: a timerfd expiring at ``first_ns`` (CLOCK_MONOTONIC, the
+        performance counter's clock) and every ``period_ns`` after, on absolute times."""
+        self.close()
+        fd = _timerfd_create(CLOCK_MONOTONIC, _TFD_NONBLOCK_CLOEXEC)
+        if fd < 0:
+            raise OSError(ctypes.get_errno(), "timerfd_create failed")
+        spec = np.array([period_ns // 10**9, period_ns % 10**9, first_ns // 10**9,
+                         first_ns % 10**9], np.int64)  # struct itimerspec
+        if _timerfd_settime(fd, _TFD_TIMER_ABSTIME, spec.ctypes.data, 0) != 0:
+            os.close(fd)
+            raise OSError(ctypes.get_errno(), "timerfd_settime failed")
+        self.fds[4] = fd
+
+    def close(self) -> None:
+        """Release the tick timer (idempotent)."""
+        if self.fds[4] >= 0:
+            os.close(int(self.fds[4]))
+            self.fds[4] = -1
+
+    def source(self) -> tuple[str, int]:
+        """The source ``(host, port)`` of the last datagram (UDP)."""
+        raw = self.addr[:2].tobytes()
+        return socket.inet_ntoa(raw[4:8]), int.from_bytes(raw[2:4], "big")
+
+
+def sockaddr_in(host: str, port: int) -> bytes:
+    """Linux's ``struct sockaddr_in`` (16 bytes) of an IPv4 ``(host, port)``."""
+    return struct.pack("=H", socket.AF_INET) + struct.pack("!H4s", port,
+                                                          socket.inet_aton(host)) + bytes(8)
 
 
 def warmup() -> None:
-    """Compile the kernels on a socket pair (before any clock runs)."""
-    import socket
-
+    """Compile the kernels on a socket pair (before any clock runs), TCP's and UDP's."""
     a, b = socket.socketpair()
     try:
         nb = 16
         buf = np.zeros(4 * nb, np.uint8)
         ist = np.zeros(N_STATE, np.int64)
-        path = CompiledPath(b.fileno(), None)
-        a.send(np.array([3.0, 0.0]).tobytes())
         code = np.zeros(1, np.int64)
-        serve_until(0, path.fds, path.nfds, buf.view(np.float64), buf, nb, path.msghdr,
-                    path.iov, path.control, path.ts, ist, np.zeros(4), np.zeros(MAX_GAPS),
-                    np.zeros(6), code, np.ones(1), np.zeros(2), np.zeros(3), code, np.ones(1))
+        for peer in (None, ("127.0.0.1", 9)):
+            path = CompiledPath(b.fileno(), None, peer)
+            a.send(np.array([3.0, 0.0]).tobytes())
+            serve_until(0, path.fds, path.nfds, buf.view(np.float64), buf, nb, path.msghdr,
+                        path.iov, path.control, path.ts, ist, np.zeros(4), np.zeros(MAX_GAPS),
+                        np.zeros(6), code, np.ones(1), np.zeros(2), np.zeros(3), code,
+                        np.ones(1), path.addr)
         arrival_from_stamp(0, 0, 0, 0)
         record_update(ist, np.zeros(4), np.zeros(1), 0.0, 0, False)
         fill_reply(np.zeros(2), np.zeros(3), code, np.ones(1), 0, 2)
