@@ -49,7 +49,7 @@ class Side:
 
     def serve(self, wait_s: float = 0.05) -> int:
         p = self.path
-        return fp.serve_until(time.perf_counter_ns() + int(wait_s * 1e9), p.fds, p.nfds,
+        return fp.serve_until(time.perf_counter_ns() + int(wait_s * 1e9), p.fds,
                               self.inbox.view(np.float64), self.inbox, NB, p.msghdr, p.iov,
                               p.control, p.ts, self.ist, self.fst, self.gaps, self.src,
                               np.array([2]), np.ones(1), self.tx, self.ext,
@@ -209,7 +209,7 @@ def test_with_the_tick_timer_a_wait_ends_at_its_expiry_and_answers_meanwhile(pai
     side.path.arm_ticks(start + period, period)
     try:
         client.sendall(msg(3, 1.0) + msg(6))
-        code = fp.serve_until(start + 10 * period, side.path.fds, side.path.nfds,
+        code = fp.serve_until(start + 10 * period, side.path.fds,
                               side.inbox.view(np.float64), side.inbox, NB, side.path.msghdr,
                               side.path.iov, side.path.control, side.path.ts, side.ist,
                               side.fst, side.gaps, side.src, np.array([2]), np.ones(1),

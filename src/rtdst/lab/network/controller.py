@@ -148,7 +148,7 @@ def record_row(block: np.ndarray, pos: np.ndarray, spare: np.ndarray, t: float,
 
 
 @njit(nogil=True)
-def control_virtual(fds: np.ndarray, nfds: int, inbox: np.ndarray, inbox_bytes: np.ndarray,
+def control_virtual(fds: np.ndarray, inbox: np.ndarray, inbox_bytes: np.ndarray,
                     nb: int, msghdr: np.ndarray, iov: np.ndarray, control: np.ndarray,
                     ts: np.ndarray, ist: np.ndarray, fst: np.ndarray, gaps: np.ndarray,
                     src: np.ndarray, ctrl_code: np.ndarray, ctrl_factor: np.ndarray,
@@ -168,13 +168,13 @@ def control_virtual(fds: np.ndarray, nfds: int, inbox: np.ndarray, inbox_bytes: 
     while True:
         left = ist[DEADLINE] - now_ns(CLOCK_MONOTONIC, ts)
         if left > ctl[SPIN]:
-            code = serve_until(ist[DEADLINE] - ctl[SPIN], fds, nfds, inbox, inbox_bytes, nb,
+            code = serve_until(ist[DEADLINE] - ctl[SPIN], fds, inbox, inbox_bytes, nb,
                                msghdr, iov, control, ts, ist, fst, gaps, src, ctrl_code,
                                ctrl_factor, tx, ext, daq_dest, daq_factor, addr)
             if code != WAITED:
                 return code
             continue
-        code = serve_until(0, fds, nfds, inbox, inbox_bytes, nb, msghdr, iov, control, ts,
+        code = serve_until(0, fds, inbox, inbox_bytes, nb, msghdr, iov, control, ts,
                            ist, fst, gaps, src, ctrl_code, ctrl_factor, tx, ext, daq_dest,
                            daq_factor, addr)
         if code != WAITED:
@@ -227,7 +227,7 @@ def warmup_virtual(lab: VirtualLabArrays, limits: np.ndarray, shear: np.ndarray,
         ctl = parameters(1, 1, 0, 0, 1, False)
         path = fastpath.CompiledPath(b.fileno(), None)
         code = np.zeros(1, np.int64)
-        control_virtual(path.fds, path.nfds, buf.view(np.float64), buf, nb, path.msghdr,
+        control_virtual(path.fds, buf.view(np.float64), buf, nb, path.msghdr,
                         path.iov, path.control, path.ts, ist, np.zeros(4),
                         np.zeros(fastpath.MAX_GAPS), np.zeros(6), code, np.ones(1),
                         np.zeros(2), np.zeros(n_ext), code, np.ones(1), path.addr, ctl, lab,

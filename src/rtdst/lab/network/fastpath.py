@@ -139,7 +139,7 @@ def now_ns(clock: int, ts: np.ndarray) -> int:
 
 
 @njit(nogil=True)
-def serve_until(deadline: int, fds: np.ndarray, nfds: int, inbox: np.ndarray,
+def serve_until(deadline: int, fds: np.ndarray, inbox: np.ndarray,
                 inbox_bytes: np.ndarray, nb: int, msghdr: np.ndarray, iov: np.ndarray,
                 control: np.ndarray, ts: np.ndarray, ist: np.ndarray, fst: np.ndarray,
                 gaps: np.ndarray, src: np.ndarray, ctrl_code: np.ndarray,
@@ -158,7 +158,7 @@ def serve_until(deadline: int, fds: np.ndarray, nfds: int, inbox: np.ndarray,
     at every ``deadline`` the caller waits for; negative fds absent). With the timer a wait
     sleeps, without a timeout of its own, until a message or the timer's expiry (which
     returns :data:`WAITED`): no timer is armed and cancelled for each message (design
-    §11.10). ``nfds`` is 3;
+    §11.10).
     ``msghdr``/``iov``/``control``/``ts`` scratch for ``recvmsg`` and the clocks; ``inbox``
     the float64 view of ``inbox_bytes`` (TCP ``_INBOX`` messages of ``nb`` bytes, UDP one and
     a spare byte); the rest the session's state and channel map. ``addr`` (int64[4]): empty
@@ -169,6 +169,7 @@ def serve_until(deadline: int, fds: np.ndarray, nfds: int, inbox: np.ndarray,
     udp = addr.size == 4
     fds_p = fds.ctypes.data
     tsp = ts.ctypes.data
+    nfds = fds.size // 2
     timer = fds[4] >= 0
     msghdr[2] = iov.ctypes.data
     msghdr[3] = 1
@@ -267,7 +268,6 @@ class CompiledPath:
                  peer: tuple[str, int] | None = None) -> None:
         self.fds = np.array([conn_fd, 0, -1 if listener_fd is None else listener_fd, 0, -1, 0],
                             np.int32)
-        self.nfds = 3
         self.msghdr = np.zeros(7, np.int64)
         self.iov = np.zeros(2, np.int64)
         self.control = np.zeros(8, np.int64)
@@ -319,7 +319,7 @@ def warmup() -> None:
         for peer in (None, ("127.0.0.1", 9)):
             path = CompiledPath(b.fileno(), None, peer)
             a.send(np.array([3.0, 0.0]).tobytes())
-            serve_until(0, path.fds, path.nfds, buf.view(np.float64), buf, nb, path.msghdr,
+            serve_until(0, path.fds, buf.view(np.float64), buf, nb, path.msghdr,
                         path.iov, path.control, path.ts, ist, np.zeros(4), np.zeros(MAX_GAPS),
                         np.zeros(6), code, np.ones(1), np.zeros(2), np.zeros(3), code,
                         np.ones(1), path.addr)

@@ -153,6 +153,11 @@ class ServeOptions:
         """Controller ticks per loop period."""
         return round(self.controller_rate * self.loop_dt)
 
+    @property
+    def tick_dt(self) -> float:
+        """The lab's step (s): a controller tick in real time, a loop step in lockstep."""
+        return self.loop_dt / (self.factor if self.realtime else 1)
+
 
 def claim_scheduling(cpu: int | None, rt_priority: int | None) -> str:
     """Pin this process to ``cpu`` and switch it to ``SCHED_FIFO`` at ``rt_priority`` where
@@ -370,9 +375,7 @@ class LabServer:
 
     def lab_setup(self) -> LabSetup:
         """The setup every session opens the lab with (the controller's step in real time)."""
-        o = self.opt
-        return LabSetup(o.loop_dt / (o.factor if o.realtime else 1), self.map.n_floors, None,
-                        self.limits, self.building)
+        return LabSetup(self.opt.tick_dt, self.map.n_floors, None, self.limits, self.building)
 
     def _compiled_controller(self, lab: Lab) -> bool:
         """Whether sessions run the whole controller loop compiled (design §11.9): the
@@ -669,8 +672,9 @@ class _Session:
         return updated
 
     def _handle_inbox(self, arrival: int) -> bool:
-        """Handle the whole messages at the front of the inbox (TCP); a message cut short
-        stays there for the next read. Returns whether a setTrialResponse came."""
+        """Handle the whole messages at the front of the inbox (TCP; over UDP the datagram
+        the compiled path handed back); a message cut short stays there for the next read.
+        Returns whether a setTrialResponse came."""
         nb, view, ist = self.sizes.nbytes, self._inbox_view, self.ist
         have = int(ist[HAVE])
         whole = have // nb
@@ -751,8 +755,7 @@ class _Session:
         self.rec.add(t, self.fst[TARGET], command, phase, self.ext)
 
     def _lab_time(self) -> float:
-        dt = self.opt.loop_dt / (self.opt.factor if self.opt.realtime else 1)
-        return self.tick * dt
+        return self.tick * self.opt.tick_dt
 
     def _setup_reader(self) -> None:
         """The inbox: TCP ``_INBOX`` message slots of one buffer (one read takes in all that
@@ -803,7 +806,7 @@ class _Session:
         self._setup_reader()
         o = self.opt
         ctl = controller.parameters(
-            int(o.loop_dt / o.factor * 1e9), int(o.budget_periods * o.loop_dt * 1e9),
+            int(o.tick_dt * 1e9), int(o.budget_periods * o.loop_dt * 1e9),
             int(o.timeout_s * 1e9), int(o.spin_us * 1e3), o.factor,
             self.map.carries_rocking and self.lab.applies_rocking)
         controller.start(self.ist, ctl, time.perf_counter_ns())
@@ -844,7 +847,7 @@ class _Session:
         arrays, limits, ref, shear = lab.controller_args
         while True:
             code = control_virtual(
-                p.fds, p.nfds, self._inbox_values, self._inbox_bytes, self.sizes.nbytes,
+                p.fds, self._inbox_values, self._inbox_bytes, self.sizes.nbytes,
                 p.msghdr, p.iov, p.control, p.ts, self.ist, self.fst, self.gaps, self.src,
                 mp.ctrl_code, mp.ctrl_factor, tx.values, self.ext, mp.daq_dest,
                 mp.daq_factor, p.addr, ctl, arrays, limits, ref, shear, rec.blocks[-1], rec.pos,
@@ -881,7 +884,7 @@ class _Session:
         """Wait until ``until_ns`` in the compiled message path (design §11.9)."""
         p, mp, tx = self._compiled, self.map, self.tx
         self._handback(serve_until(
-            until_ns, p.fds, p.nfds, self._inbox_values, self._inbox_bytes, self.sizes.nbytes,
+            until_ns, p.fds, self._inbox_values, self._inbox_bytes, self.sizes.nbytes,
             p.msghdr, p.iov, p.control, p.ts, self.ist, self.fst, self.gaps, self.src,
             mp.ctrl_code, mp.ctrl_factor, tx.values, self.ext, mp.daq_dest, mp.daq_factor,
             p.addr))
@@ -911,7 +914,7 @@ class _Session:
     def _ramp_to_rest(self) -> str:
         """Bring the table from its last command to exactly zero (paced in real time)."""
         o = self.opt
-        dt = o.loop_dt / (o.factor if o.realtime else 1)
+        dt = o.tick_dt
         n = max(1, round(o.ramp_down / dt))
         values = ramp_values(self.fst[COMMAND], n, "cosine")
         period = int(dt * 1e9)
