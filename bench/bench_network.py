@@ -3,6 +3,7 @@
     .venv/bin/python bench/bench_network.py [--json bench/results/network.json]
         [--seconds 10] [--rounds 2] [--sched default,shared-fifo,pinned-fifo] [--old-src DIR]
         [--duration SECONDS_OF_RECORD] [--no-test] [--no-ping] [--budget 3]
+        [--idle poll,halt]
 
 Every measurement runs in child processes (client and server), each preceded by a bare busy
 loop of the same length in this process (the gaps between successive clock reads: the
@@ -32,7 +33,11 @@ with that code too, alternating old and new in each round. ``--sched`` lists the
 set-ups: ``default`` (the OS's), ``pinned`` (client on CPU 0, server on CPU 1), ``shared``
 (both on CPU 1), ``fifo`` (``SCHED_FIFO`` where the OS allows it: client 50, server 51 so
 that the lab's controller ticks preempt the client), and combinations (``pinned-fifo``,
-``shared-fifo``); what was granted is recorded with every figure.
+``shared-fifo``); what was granted is recorded with every figure. ``--idle`` lists the idle
+set-ups: ``poll`` (this process holds a CPU latency request of 0 µs through the measurement
+and its baseline, so that idle CPUs poll instead of halting, design §11.11; root only, what
+was granted recorded) and ``halt`` (the OS's own idle states); rtdst's lab servers are started
+with ``--no-cpus-awake`` so that the bench alone decides.
 """
 
 from __future__ import annotations
@@ -48,12 +53,14 @@ import subprocess
 import sys
 import tempfile
 import time
+from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _common import busy_loop_gaps, machine, write_json
+from rtdst.realtime.cpu_latency import cpus_awake
 
 RTDST = Path(sys.executable).with_name("rtdst")
 RATE = 1024.0
@@ -327,6 +334,10 @@ def child_ping_site(site: str, transport: str, seconds: float, sched: str,
 def start_server(config: Path, records: Path, env: dict, sched: str,
                  *args: str) -> tuple[subprocess.Popen, str, str]:
     records.mkdir(parents=True, exist_ok=True)
+    from rtdst.lab.network import ServeOptions
+
+    if "cpus_awake" in ServeOptions.__dataclass_fields__:  # the bench holds the request
+        args = ("--no-cpus-awake", *args)
     proc = subprocess.Popen([str(RTDST), "lab", "serve", str(config), "--port", "0",
                              "--records", str(records), *args], stdout=subprocess.PIPE,
                             stderr=(records / "server.log").open("w"), text=True, env=env)
@@ -435,19 +446,24 @@ def child_test(sched: str, work: Path, duration: float | None,
 
 # ------------------------------------------------------------------ driver
 def run_child(kind: str, sched: str, args: list[str], src: Path | None,
-              seconds: float) -> dict:
+              seconds: float, idle: str) -> dict:
     """One measurement in a child process (``src``: the code to run), next to a busy loop
-    of ``seconds`` in this process just before it (and, for a FIFO set-up, a FIFO one)."""
-    base = busy_loop_gaps(seconds)
-    fifo_base = busy_loop_gaps_fifo(min(seconds, 10.0)) if "fifo" in sched else None
-    env = dict(os.environ)
-    if src is not None:
-        env["PYTHONPATH"] = str(src)
-    out = subprocess.run([sys.executable, __file__, "--child", kind, *args], env=env,
-                         capture_output=True, text=True, timeout=3600)
+    of ``seconds`` in this process just before it (and, for a FIFO set-up, a FIFO one); with
+    ``idle`` = ``poll`` this process holds the CPU latency request for both (design §11.11),
+    the lab servers being told not to ask themselves, so that ``halt`` is the OS's own."""
+    with cpus_awake() if idle == "poll" else nullcontext("not asked") as granted:
+        base = busy_loop_gaps(seconds)
+        fifo_base = busy_loop_gaps_fifo(min(seconds, 10.0)) if "fifo" in sched else None
+        env = dict(os.environ)
+        if src is not None:
+            env["PYTHONPATH"] = str(src)
+        out = subprocess.run([sys.executable, __file__, "--child", kind, *args], env=env,
+                             capture_output=True, text=True, timeout=3600)
     if out.returncode:
-        return {"error": out.stderr[-2000:], "busy_loop_baseline": base}
+        return {"error": out.stderr[-2000:], "busy_loop_baseline": base, "idle": idle}
     result = json.loads(out.stdout.strip().splitlines()[-1])
+    result["idle"] = idle
+    result["cpu_latency_request"] = granted
     result["busy_loop_baseline"] = base
     if fifo_base is not None:
         result["busy_loop_baseline_fifo"] = fifo_base
@@ -494,6 +510,9 @@ def main() -> None:
                              "each tick (ping)")
     parser.add_argument("--sites", default="c,numba",
                         help="compiled lab ends to ping too (c, numba; '' none)")
+    parser.add_argument("--idle", default="poll,halt",
+                        help="idle CPUs during each measurement: poll (a CPU latency request "
+                             "of 0 µs held, design §11.11; root only), halt (the OS's own)")
     parser.add_argument("--budget", type=float, default=3.0,
                         help="watchdog budget of the test's lab server, loop periods")
     parser.add_argument("--child", default=None, help=argparse.SUPPRESS)
@@ -531,57 +550,60 @@ def main() -> None:
     c_floor = build_c_floor()
     if c_floor is None:
         report["c_floor"] = "not measured: no C compiler (cc) on this machine"
+    idles = args.idle.split(",")
     for rnd in range(args.rounds):
-        for sched in scheds:
+        for sched, idle in [(a, b) for a in scheds for b in idles]:
             if not args.no_floor:
                 for transport in ("tcp", "udp"):
                     r = run_child("floor", sched, [transport, str(args.seconds), sched], None,
-                                  args.seconds)
+                                  args.seconds, idle)
                     runs.append({"kind": "floor", "code": "bare socket + struct",
                                  "transport": transport, "sched": sched, "round": rnd, **r})
-                    print(line(f"[{rnd}] floor {transport} {sched}", r), flush=True)
+                    print(line(f"[{rnd}] floor {transport} {sched} {idle}", r), flush=True)
                     # two spinning FIFO processes on one CPU: the higher starves the other
                     modes = ("block",) if "shared" in sched and "fifo" in sched else (
                         "block", "spin")
                     for mode in modes if c_floor else ():
                         r = run_child("c-floor", sched, [transport, str(args.seconds), sched,
                                                          mode, str(c_floor)], None,
-                                      args.seconds)
+                                      args.seconds, idle)
                         runs.append({"kind": f"c-floor-{mode}", "code": "bare C",
                                      "transport": transport, "sched": sched, "round": rnd,
                                      **r})
-                        print(line(f"[{rnd}] C floor ({mode}) {transport} {sched}", r),
+                        print(line(f"[{rnd}] C floor ({mode}) {transport} {sched} {idle}", r),
                               flush=True)
             if args.no_ping:
                 continue
             for transport in ("tcp", "udp"):
                 for name, src in codes:
                     r = run_child("ping", sched, [transport, str(args.seconds), sched,
-                                                  str(args.server_spin_us)], src, args.seconds)
+                                                  str(args.server_spin_us)], src, args.seconds,
+                                  idle)
                     runs.append({"kind": "ping", "code": name, "transport": transport,
                                  "sched": sched, "round": rnd,
                                  "server_spin_us": args.server_spin_us, **r})
-                    print(line(f"[{rnd}] ping {transport} {name} {sched}", r), flush=True)
+                    print(line(f"[{rnd}] ping {transport} {name} {sched} {idle}", r),
+                          flush=True)
                     for site in [x for x in args.sites.split(",") if x]:
                         if c_floor is None if site == "c" else transport == "udp":
                             continue  # no compiler; the numba site serves TCP only
                         r = run_child(f"ping-site-{site}", sched,
                                       [transport, str(args.seconds), sched, str(c_floor)], src,
-                                      args.seconds)
+                                      args.seconds, idle)
                         runs.append({"kind": f"ping-{site}-site", "code": name,
                                      "transport": transport, "sched": sched, "round": rnd,
                                      **r})
-                        print(line(f"[{rnd}] ping {transport} {name} vs {site} site {sched}",
-                                   r), flush=True)
+                        print(line(f"[{rnd}] ping {transport} {name} vs {site} site {sched} "
+                                   f"{idle}", r), flush=True)
     if not args.no_test:
         seconds = args.duration or 31929 / RATE
-        for sched in scheds:
+        for sched, idle in [(a, b) for a in scheds for b in idles]:
             for name, src in codes:
                 r = run_child("test", sched, [sched, str(args.duration or 0), str(args.budget)],
-                              src, seconds)
+                              src, seconds, idle)
                 runs.append({"kind": "el_centro_realtime_tcp", "code": name, "sched": sched,
                              **r})
-                print(line(f"El Centro real time TCP {name} {sched}", r), flush=True)
+                print(line(f"El Centro real time TCP {name} {sched} {idle}", r), flush=True)
     report["summary"] = _summary(runs)
     write_json(report, args.json)
 
@@ -591,7 +613,7 @@ def _summary(runs: list[dict]) -> dict[str, object]:
     groups: dict[str, list[dict]] = {}
     for r in runs:
         if "round_trip_us" in r:
-            key = f"{r['kind']} {r['code']} {r['transport']} {r['sched']}"
+            key = f"{r['kind']} {r['code']} {r['transport']} {r['sched']} {r['idle']}"
             groups.setdefault(key, []).append(r["round_trip_us"])
     return {k: {q: float(np.median([g[q] for g in v])) for q in ("median", "p99", "p999",
                                                                   "max")}

@@ -22,6 +22,7 @@ from rich.table import Table
 
 from rtdst import exitcodes
 from rtdst.cli_common import (
+    CpusAwakeOpt,
     ForceOpt,
     SetOpt,
     console,
@@ -331,6 +332,7 @@ def run_test_command(
     duration: Annotated[float | None, typer.Option(help="Seconds of record to use.")] = None,
     rt_priority: Annotated[int | None, typer.Option(min=1, max=99, help="SCHED_FIFO priority "
                                                     "(Linux, root) for the loop.")] = None,
+    cpus_awake: CpusAwakeOpt = True,
     set_: SetOpt = None,
     force: ForceOpt = False,
 ) -> None:
@@ -356,7 +358,8 @@ def run_test_command(
         sim = run_simulation(model, exc, progress)
     if realtime:
         console.print(f"running the test in real time at {cfg.analysis.rate_hz:g} Hz …")
-        ts = run_test(model, exc, realtime=True, base_dir=base_dir, rt_priority=rt_priority)
+        ts = run_test(model, exc, realtime=True, base_dir=base_dir, rt_priority=rt_priority,
+                      cpus_awake=cpus_awake)
     else:
         with _progress() as progress:
             ts = run_test(model, exc, realtime=False, progress=progress, base_dir=base_dir)

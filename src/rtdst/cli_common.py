@@ -34,6 +34,9 @@ SetOpt = Annotated[list[str] | None, typer.Option(
     "--set", help="Override a configuration value, key=value (repeatable), e.g. "
                   "soil.dimension=2 or 'buildings[0].role=\"numerical\"'.")]
 ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")]
+CpusAwakeOpt = Annotated[bool, typer.Option(
+    help="While running in real time, ask Linux to keep idle CPUs polling instead of halting "
+         "(/dev/cpu_dma_latency = 0 µs, root only; refused: said so, run goes on).")]
 
 F = TypeVar("F", bound=Callable[..., Any])
 

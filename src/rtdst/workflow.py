@@ -71,13 +71,15 @@ def simulate(model: SystemModel, motion: Record | Excitation | None = None,
 
 def run_test(model: SystemModel, motion: Record | Excitation | None = None, *,
              realtime: bool = False, lab: Lab | None = None, progress: Progress = None,
-             base_dir: Path | None = None, rt_priority: int | None = None) -> xr.Dataset:
+             base_dir: Path | None = None, rt_priority: int | None = None,
+             cpus_awake: bool = False) -> xr.Dataset:
     """The real-time test (paper §3.4): partitioned loop against the lab of ``[test]``.
 
     Returns the simulation's Dataset layout plus the table command/achieved motion, the
     measured and corrected accelerations, the coupling forces and the timing arrays. A test
     that stops early (overrun, NaN, lost lab, limit) still returns every step recorded up to
-    the stop; ``attrs["stopped_because"]`` says why.
+    the stop; ``attrs["stopped_because"]`` says why. ``rt_priority`` and ``cpus_awake``: the
+    loop's real-time conditions (:func:`~rtdst.realtime.executive.run_realtime`).
     """
     cfg = model.config
     tc = cfg.test
@@ -114,7 +116,7 @@ def run_test(model: SystemModel, motion: Record | Excitation | None = None, *,
             step, test.n_steps, 1.0 / test.dt, realtime=realtime,
             overrun=OverrunPolicy(tc.overrun_periods, tc.max_overruns),
             ramp=test.stop, spin_us=spin_us, rt_priority=rt_priority,
-            watchdog_s=tc.watchdog, finish=test.close)
+            watchdog_s=tc.watchdog, finish=test.close, cpus_awake=cpus_awake)
     finally:
         test.close()  # idempotent: closed already unless the loop itself failed
     result = result_of_test(test, outcome)

@@ -10,7 +10,7 @@ import typer
 from rich.table import Table
 
 from rtdst import exitcodes
-from rtdst.cli_common import SetOpt, console, err, fail, guarded
+from rtdst.cli_common import CpusAwakeOpt, SetOpt, console, err, fail, guarded
 
 lab_app = typer.Typer(no_args_is_help=True, add_completion=False,
                       help="The lab side of a networked test (OpenFresco SimApp protocol).")
@@ -71,6 +71,7 @@ def serve(
     spin_us: Annotated[float, typer.Option(
         help="Busy-wait this long before each controller tick instead of sleeping (µs).")]
     = 0.0,
+    cpus_awake: CpusAwakeOpt = True,
     set_: SetOpt = None,
 ) -> None:
     """Serve a lab over SimApp: one client at a time, watchdog, a record of every session."""
@@ -88,7 +89,8 @@ def serve(
                                controller_rate=rate, budget_periods=budget,
                                ramp_down=cfg.test.ramp_down, timeout_s=timeout_ms * 1e-3,
                                record_dir=records, max_sessions=max_sessions,
-                               spin_us=spin_us, cpu=cpu, rt_priority=rt_priority)
+                               spin_us=spin_us, cpu=cpu, rt_priority=rt_priority,
+                               cpus_awake=cpus_awake)
         lab_from_config(cfg, building, base_dir, lab)  # fail now on a bad --lab
     except (ValueError, LabError) as error:
         fail(str(error))
@@ -131,6 +133,7 @@ def ping(
                                                     "loop rate).")] = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the figures.")]
     = None,
+    cpus_awake: CpusAwakeOpt = True,
     set_: SetOpt = None,
 ) -> None:
     """Handshake and round trips with a zero command: latency table and channel sizes."""
@@ -141,7 +144,7 @@ def ping(
     building = _physical(cfg)
     try:
         result = run_ping(url, building.n, cfg.test.network, count=count,
-                          rate_hz=rate or cfg.analysis.rate_hz)
+                          rate_hz=rate or cfg.analysis.rate_hz, cpus_awake=cpus_awake)
     except (LabError, ValueError) as error:
         fail(str(error), exitcodes.LAB_FAILURE)
     rt = result["round_trip_us"]
@@ -150,7 +153,8 @@ def ping(
                         f" Hz, {result['late_replies']} longer than a period")
     table.add_row("", *(f"{rt[q]:.1f}" for q in ("median", "p99", "p999", "max")))
     console.print(table)
-    console.print(f"channel sizes: {result['sizes']}", markup=False)
+    console.print(f"channel sizes: {result['sizes']}; idle CPUs: {result['cpu_idle']}",
+                  markup=False)
     if json_out is not None:
         from rtdst.results import write_text
 

@@ -31,6 +31,9 @@ is paused during the loop. Compile every kernel before the clock starts (``warmu
 ``rt_priority`` (opt-in) runs the loop under ``SCHED_FIFO`` at that priority where the OS
 allows it (Linux, root or CAP_SYS_NICE), so that ordinary processes cannot preempt a step;
 the previous policy is restored afterwards, and a refusal is noted in ``RunOutcome.notes``.
+``cpus_awake`` (opt-in, real time only) holds a CPU latency request of 0 µs for the loop's
+duration, so that idle CPUs poll instead of halting (:mod:`~rtdst.realtime.cpu_latency`);
+what was granted is ``RunOutcome.cpu_idle``.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ import numpy as np
 
 from rtdst.interrupts import signal_name, stop_signals
 from rtdst.lab.base import LabError, LimitExceeded
+from rtdst.realtime import cpu_latency
 from rtdst.realtime.watchdog import LabUnresponsive, Watchdog
 
 
@@ -164,6 +168,7 @@ class RunOutcome:
     error: BaseException | None = None
     notes: list[str] = field(default_factory=list)
     cause: str = "completed"
+    cpu_idle: str = "not asked"
 
     @property
     def completed(self) -> bool:
@@ -180,7 +185,8 @@ class RunOutcome:
         return {"rate_hz": self.rate_hz, "steps": self.steps_done, "realtime": self.realtime,
                 "compute_us": st["compute_us"], "lateness_us": st["lateness_us"],
                 "overruns": self.overruns, "stopped_because": self.stopped_because,
-                "stop_cause": self.cause, "elapsed_s": self.elapsed_s}
+                "stop_cause": self.cause, "elapsed_s": self.elapsed_s,
+                "cpu_idle": self.cpu_idle}
 
     def __str__(self) -> str:
         c = timing_stats(self.compute_us)
@@ -330,7 +336,8 @@ def run_realtime(step_fn: Callable[[int], object], n_steps: int, rate_hz: float,
                  spin_us: float = 300.0, lead_periods: float = 2.0,
                  pause_gc: bool = True, rt_priority: int | None = None,
                  watchdog_s: float | None = None,
-                 finish: Callable[[], object] | None = None) -> RunOutcome:
+                 finish: Callable[[], object] | None = None,
+                 cpus_awake: bool = False) -> RunOutcome:
     """Run ``step_fn(0 … n_steps−1)`` at ``rate_hz`` on absolute deadlines (see module doc).
 
     ``warmup()`` runs before the clock starts; ``spin_us`` is the busy-wait before each
@@ -339,7 +346,8 @@ def run_realtime(step_fn: Callable[[int], object], n_steps: int, rate_hz: float,
     returned after that many seconds. ``finish()`` (e.g. closing the lab) runs at the end,
     still under the loop's priority: a network lab hears that the test ended at once, not
     after the process has gone back to ordinary scheduling (where, on a shared core, it may
-    wait longer than the lab side's watchdog allows).
+    wait longer than the lab side's watchdog allows). ``cpus_awake``: idle CPUs poll while
+    the loop runs in real time (design §11.11).
     """
     if n_steps < 0:
         raise ValueError(f"n_steps must be ≥ 0, got {n_steps}")
@@ -356,7 +364,10 @@ def run_realtime(step_fn: Callable[[int], object], n_steps: int, rate_hz: float,
         warmup()
     notes: list[str] = []
     ramp_cmds = np.zeros(0)
+    cpu_idle = "not asked"
     with ExitStack() as stack:
+        if cpus_awake and realtime:
+            cpu_idle = stack.enter_context(cpu_latency.cpus_awake())
         stack.enter_context(_loop_conditions(pause_gc, rt_priority, notes))
         dog = stack.enter_context(Watchdog(watchdog_s)) if watchdog_s is not None else None
         beat = dog.beat if dog is not None else None
@@ -374,7 +385,7 @@ def run_realtime(step_fn: Callable[[int], object], n_steps: int, rate_hz: float,
             finish()
     return RunOutcome(loop.done, n_steps, loop.reason, float(rate_hz), realtime,
                       compute[:loop.done].copy(), late[:loop.done].copy(), loop.overruns,
-                      elapsed, ramp_cmds, loop.error, notes, loop.cause)
+                      elapsed, ramp_cmds, loop.error, notes, loop.cause, cpu_idle)
 
 
 def realtime_priority(priority: int, notes: list[str] | None = None

@@ -225,10 +225,11 @@ class NetworkLab(Lab):
 
 def ping(url: str, n_floors: int, config: NetworkLabConfig | None = None, *,
          count: int = 1000, rate_hz: float = 1024.0,
-         rt_priority: int | None = None) -> dict[str, object]:
+         rt_priority: int | None = None, cpus_awake: bool = False) -> dict[str, object]:
     """Handshake, then ``count`` round trips with a zero table command at ``rate_hz``
     (design §11.6): the link's latency and the channel sizes, as a dict. ``rt_priority``:
-    the loop under ``SCHED_FIFO`` where allowed (it then sleeps half of each period)."""
+    the loop under ``SCHED_FIFO`` where allowed (it then sleeps half of each period);
+    ``cpus_awake``: idle CPUs poll meanwhile (design §11.11)."""
     from rtdst.realtime.executive import OverrunPolicy, run_realtime
 
     lab = NetworkLab(config, url=url)
@@ -238,10 +239,12 @@ def ping(url: str, n_floors: int, config: NetworkLabConfig | None = None, *,
     try:
         outcome = run_realtime(lambda k: lab.command(k, 0.0), count, rate_hz,
                                overrun=OverrunPolicy(max_overruns=None), spin_us=spin_us,
-                               rt_priority=rt_priority, finish=lab.close)
+                               rt_priority=rt_priority, finish=lab.close,
+                               cpus_awake=cpus_awake)
     finally:
         lab.close()
     out = lab.link_timing()
     out.update({"count": count, "rate_hz": rate_hz, "stopped_because": outcome.stopped_because,
-                "lateness_us": timing_stats(outcome.lateness_us), "notes": outcome.notes})
+                "lateness_us": timing_stats(outcome.lateness_us), "notes": outcome.notes,
+                "cpu_idle": outcome.cpu_idle})
     return out

@@ -40,7 +40,8 @@ import socket
 import struct
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -95,6 +96,7 @@ from rtdst.lab.network.simapp import (
     Sizes,
 )
 from rtdst.lab.virtual import VirtualLab
+from rtdst.realtime import cpu_latency
 from rtdst.realtime.executive import paused_gc, prefaulted, ramp_values, realtime_priority
 
 PHASES = "0 waiting for the first update, 1 corrector, 2 predictor (update late), 3 ramp-down"
@@ -128,6 +130,7 @@ class ServeOptions:
     spin_us: float = 0.0
     cpu: int | None = None
     rt_priority: int | None = None
+    cpus_awake: bool = False
 
     def __post_init__(self) -> None:
         if not self.loop_dt > 0:
@@ -354,24 +357,36 @@ class LabServer:
             self.bind()
         lab = self.prepare()
         try:
-            while (self.sock is not None and not self.interrupted
-                   and (self.opt.max_sessions is None
-                        or len(self.sessions) < self.opt.max_sessions)):
-                try:
-                    client = self._wait_for_client()
-                except KeyboardInterrupt:
-                    self.log("interrupted while waiting for a client: server stops")
-                    self.interrupted = True
-                    break
-                except OSError:  # the socket was closed under us (close() from elsewhere)
-                    break
-                if client is None:
-                    continue
-                summary = self._session(lab, *client)
-                self.sessions.append(summary)
+            with self._idle_cpus():
+                while (self.sock is not None and not self.interrupted
+                       and (self.opt.max_sessions is None
+                            or len(self.sessions) < self.opt.max_sessions)):
+                    try:
+                        client = self._wait_for_client()
+                    except KeyboardInterrupt:
+                        self.log("interrupted while waiting for a client: server stops")
+                        self.interrupted = True
+                        break
+                    except OSError:  # the socket was closed under us (close() from elsewhere)
+                        break
+                    if client is None:
+                        continue
+                    summary = self._session(lab, *client)
+                    self.sessions.append(summary)
         finally:
             self.close()
         return self.sessions
+
+    @contextmanager
+    def _idle_cpus(self) -> Iterator[None]:
+        """While serving in real time, idle CPUs poll (``cpus_awake``, design §11.11); what
+        was granted is logged and goes into every session's ``scheduling``."""
+        awake = (cpu_latency.cpus_awake() if self.opt.cpus_awake and self.opt.realtime
+                 else nullcontext("not asked"))
+        with awake as idle:
+            self.log(f"idle CPUs: {idle}")
+            self.scheduling = f"{self.scheduling}; idle CPUs: {idle}"
+            yield
 
     def lab_setup(self) -> LabSetup:
         """The setup every session opens the lab with (the controller's step in real time)."""
