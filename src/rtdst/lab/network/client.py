@@ -59,7 +59,6 @@ class NetworkLab(Lab):
         self._committed = -1
         self._dt = 0.0
         self._period_ns = 0
-        self._batched = False
 
     # ------------------------------------------------------------------ Lab
     @property
@@ -106,7 +105,6 @@ class NetworkLab(Lab):
         self._dt = setup.dt
         self._period_ns = int(setup.dt * 1e9)
         self.link.connect()
-        self._batched = self.link.prepare_batch(self._burst, nb)
         try:
             self.link.send_id(sizes)
             self._tx.values[1:] = 0.0
@@ -162,13 +160,11 @@ class NetworkLab(Lab):
 
     def _send_step(self, step: int, nb: int) -> None:
         """[commitState k−1] setTrialResponse k, getDaqResponse: TCP in one send (one segment
-        with ``TCP_NODELAY``), UDP one datagram each, in one ``sendmmsg`` where it can."""
+        with ``TCP_NODELAY``), UDP one datagram each."""
         link = self.link
         first = self._committed < 0
         self._committed = step
-        if self._batched:
-            link.send_batch(1 if first else 0, 2 if first else 3)
-        elif link.address.udp:
+        if link.address.udp:
             if not first:
                 link.send(self._commit.view, nb)
             link.send(self._tx.view, nb)

@@ -7,22 +7,15 @@ hello each way. ``TCP_NODELAY`` is set on every TCP socket (OpenSees leaves it o
 
 Per step the client's socket is blocking with the kernel's own timeouts (``SO_RCVTIMEO``,
 ``SO_SNDTIMEO``): one system call per send and per receive. (A Python socket with a timeout
-polls before every call: two.) Design §11.6. Over UDP the step's datagrams go in one
-``sendmmsg`` call (:meth:`ClientLink.prepare_batch`, Linux): the lab server, woken by the
-first, finds them all there — one wake-up a step, as over TCP, not one a datagram
-(design §11.11).
+polls before every call: two.) Design §11.6.
 """
 
 from __future__ import annotations
 
-import ctypes
-import errno
 import ipaddress
-import os
 import select
 import socket
 import struct
-import sys
 from dataclasses import dataclass
 
 from rtdst.lab.base import LabError, LabTimeout
@@ -91,21 +84,6 @@ def set_kernel_timeouts(sock: socket.socket, timeout_s: float) -> None:
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDTIMEO, tv)
 
 
-def _sendmmsg():
-    """libc's ``sendmmsg`` (Linux), or None."""
-    if sys.platform != "linux" or struct.calcsize("P") != 8:
-        return None
-    f = ctypes.CDLL(None, use_errno=True).sendmmsg
-    f.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_uint, ctypes.c_int]
-    f.restype = ctypes.c_int
-    return f
-
-
-_SENDMMSG = _sendmmsg()
-_MMSGHDR = 64  # struct mmsghdr on 64-bit Linux: msghdr (56 bytes), msg_len, padding
-_IOVEC = 16
-
-
 def udp_chunks(nbytes: int) -> list[tuple[int, int]]:
     """``(start, stop)`` of the datagrams one message of ``nbytes`` travels in."""
     return [(a, min(a + MAX_UDP_DATAGRAM, nbytes)) for a in range(0, nbytes, MAX_UDP_DATAGRAM)]
@@ -123,8 +101,6 @@ class ClientLink:
         self._scratch_view = memoryview(self._scratch)
         self._poll: select.poll | None = None
         self._chunks: list[tuple[int, int]] = []
-        self._batch: ctypes.Array | None = None
-        self._batch_keep: object = None
 
     def connect(self) -> None:
         a = self.address
@@ -168,42 +144,6 @@ class ClientLink:
             raise LinkLost(f"the lab at {self.address} closed the connection ({exc})") from None
         except (BlockingIOError, TimeoutError):
             raise LabTimeout(f"room to send to {self.address}", self.timeout_s) from None
-
-    def prepare_batch(self, buffer: bytearray, nbytes: int) -> bool:
-        """UDP: the messages of ``nbytes`` that lie back to back in ``buffer`` sent by
-        :meth:`send_batch`, each one datagram, in one system call. False (send them one by
-        one) where there is no ``sendmmsg`` or a message needs more than one datagram."""
-        self._batch = None
-        count = len(buffer) // nbytes
-        if not self.address.udp or _SENDMMSG is None or nbytes > MAX_UDP_DATAGRAM or not count:
-            return False
-        data = (ctypes.c_char * len(buffer)).from_buffer(buffer)  # pins the buffer
-        base = ctypes.addressof(data)
-        iov = (ctypes.c_uint64 * (2 * count))()
-        hdr = (ctypes.c_uint64 * (_MMSGHDR // 8 * count))()
-        for i in range(count):
-            iov[2 * i], iov[2 * i + 1] = base + i * nbytes, nbytes
-            h = _MMSGHDR // 8 * i  # msg_name NULL (connected), msg_iov, msg_iovlen 1
-            hdr[h + 2], hdr[h + 3] = ctypes.addressof(iov) + i * _IOVEC, 1
-        self._batch, self._batch_keep = hdr, (data, iov)
-        return True
-
-    def send_batch(self, first: int, count: int) -> None:
-        """Messages ``first … first+count−1`` of the prepared batch, one datagram each."""
-        sock = self._require()
-        at = ctypes.addressof(self._batch) + first * _MMSGHDR
-        while count:
-            sent = _SENDMMSG(sock.fileno(), at, count, 0)
-            if sent < 0:
-                code = ctypes.get_errno()
-                if code in (errno.EAGAIN, errno.EWOULDBLOCK):
-                    raise LabTimeout(f"room to send to {self.address}", self.timeout_s)
-                if code == errno.EINTR:
-                    continue
-                raise LinkLost(f"the lab at {self.address} closed the connection "
-                               f"({errno.errorcode.get(code, code)}: {os.strerror(code)})")
-            at += sent * _MMSGHDR
-            count -= sent
 
     def recv_into(self, view: memoryview, nbytes: int, step: int | None) -> None:
         """Exactly ``nbytes`` into ``view``; raises :class:`LinkLost`, :class:`LabTimeout` or
