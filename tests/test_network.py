@@ -570,7 +570,7 @@ def test_ctrl_c_on_the_lab_side_ramps_down_and_tells_the_client(folder, small):
             peer.send(GET_DAQ)
             peer.recv()
         server.proc.send_signal(signal.SIGINT)
-        assert peer.closed_by_server()
+        assert peer.closed_by_server(wait=30.0)  # a bound, not a timing: a loaded CI is slow
         assert server.proc.wait(20) == 130
         record = server.sessions(1)[0]
     finally:

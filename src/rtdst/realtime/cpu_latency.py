@@ -36,14 +36,17 @@ def cpus_awake(max_latency_us: int = 0, device: Path | None = None) -> Iterator[
     device = DEVICE if device is None else device
     try:
         fd = os.open(device, os.O_WRONLY | os.O_CLOEXEC)
-    except OSError as exc:
-        yield f"CPU latency request refused ({exc.strerror}: {device}); CPUs may halt when idle"
-        return
-    try:
-        os.write(fd, struct.pack("=i", max_latency_us))
-    except OSError as exc:
-        os.close(fd)
-        yield f"CPU latency request refused ({exc.strerror}: {device}); CPUs may halt when idle"
+        try:
+            os.write(fd, struct.pack("=i", max_latency_us))
+        except OSError:
+            os.close(fd)
+            raise
+    except OSError as exc:  # the block runs outside this handler (no chained tracebacks)
+        refused = f"CPU latency request refused ({exc.strerror}: {device})"
+    else:
+        refused = ""
+    if refused:
+        yield f"{refused}; CPUs may halt when idle"
         return
     try:
         yield (f"idle CPUs poll (CPU latency request 0 µs, {device})" if max_latency_us == 0
