@@ -36,6 +36,33 @@ def _update(ist, fst, a: float, at: int) -> None:
     fp.record_update(ist, fst, np.zeros(4), a, at, True)
 
 
+@pytest.mark.parametrize(("phase_us", "jitter_us"), [(100, 0), (700, 30), (20, 40), (990, 40)])
+def test_the_clock_is_phased_once_so_that_updates_arrive_mid_way_between_ticks(phase_us,
+                                                                              jitter_us):
+    """Ticks every 1 ms (``nper`` 2, so updates every 2 ms) from t = 0; update k arrives at
+    2k ms + ``phase_us`` ± ``jitter_us`` (alternating, mean zero; 20 and 990 µs straddle a
+    tick, the wrap-around). After update PHASE_LAST the grid moves, once and by less than half
+    a period, so that the arrivals' mean phase is half a period after a tick: ticks at
+    ``phase − 500 µs`` modulo 1 ms. Later updates change nothing; no tick is an overrun."""
+    ist, fst, ctl = _state(budget_ms=50.0)
+    arrivals = [2 * k * MS + phase_us * 1000 + (-1) ** k * jitter_us * 1000
+                for k in range(1, 16)]
+    moved = []  # (updates so far, whether the grid moved) after each tick
+    while arrivals:  # the events in time order: a tick at its deadline, an update
+        if arrivals[0] < ist[fp.DEADLINE]:
+            _update(ist, fst, 1.0, arrivals.pop(0))
+            continue
+        assert ctrl.controller_tick(ist, fst, ctl, int(ist[fp.DEADLINE]))[0] == ctrl.TICKED
+        moved.append((int(ist[fp.UPDATES]), ctrl.phase_to_updates(ist, ctl)))
+    assert [n for n, m in moved if m] == [ctrl.PHASE_LAST]
+    shift = int(ist[fp.PHASE_SHIFT])
+    assert -MS // 2 <= shift < MS // 2
+    expected = (phase_us * 1000 - MS // 2) % MS  # the new grid's phase
+    assert (ist[fp.T_START] - expected) % MS in (0, MS - 1, 1)  # 1 ns of integer rounding
+    assert (ist[fp.DEADLINE] - ist[fp.T_START]) % MS == 0
+    assert ist[fp.OVERRUNS] == 0
+
+
 def test_the_predictor_corrector_and_the_watchdog_follow_their_rule():
     """After updates 1.0 then 2.0 (``nper`` = 2): the corrector goes from the last command to
     2.0 in two equal steps; with no next update the predictor goes on along the slope 1.0 for

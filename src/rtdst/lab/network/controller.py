@@ -39,16 +39,24 @@ from rtdst.lab.network.fastpath import (
     HAS_UPDATE,
     LAB_CODE,
     OVERRUNS,
+    PHASE_N,
+    PHASE_REF,
+    PHASE_SEEN,
+    PHASE_SHIFT,
+    PHASE_SUM,
     PREV_TARGET,
     RESUMED,
     START,
     T_DEAD,
     T_START,
+    T_UPDATE,
     TARGET,
     TICK,
     TICKS_SINCE_UPDATE,
+    UPDATES,
     WAITED,
     now_ns,
+    rearm_ticks,
     serve_until,
 )
 from rtdst.lab.virtual import DT_SLOT, ROCK_SLOT, VirtualLabArrays, virtual_lab_step
@@ -61,6 +69,9 @@ WAITING, CORRECTOR, PREDICTOR, RAMP = 0, 1, 2, 3
 # what controller_tick and control_virtual return besides fastpath's codes (0–3)
 TICKED, NO_FIRST_UPDATE, WATCHDOG, LIMIT, LAB_FAILED, BLOCK_FULL = range(4, 10)
 TOUCH = 512  # float64 per page: one page of the spare record block touched per row
+# the updates whose arrival phases the clock (design §11.12): not the first ones (the first
+# command goes before the numerical side's clock starts)
+PHASE_FIRST, PHASE_LAST = 3, 10
 
 
 def parameters(period_ns: int, budget_ns: int, first_ns: int, spin_ns: int, nper: int,
@@ -75,10 +86,11 @@ def parameters(period_ns: int, budget_ns: int, first_ns: int, spin_ns: int, nper
 
 
 def start(ist: np.ndarray, ctl: np.ndarray, now: int) -> None:
-    """The clock starts at ``now``: first tick one period later."""
+    """The clock starts at ``now``: first tick one period later (its phase not yet set)."""
     ist[T_START] = now
     ist[DEADLINE] = now + ctl[PERIOD]
     ist[RESUMED] = 0
+    ist[PHASE_SEEN] = ist[PHASE_REF] = ist[PHASE_SUM] = ist[PHASE_N] = ist[PHASE_SHIFT] = 0
 
 
 @njit(cache=True, nogil=True)
@@ -113,6 +125,35 @@ def controller_tick(ist: np.ndarray, fst: np.ndarray, ctl: np.ndarray, now: int
         return TICKED, fst[START] + (m / nper) * (target - fst[START]), CORRECTOR
     ahead = min(m - nper, nper) / nper
     return TICKED, target + ahead * (target - fst[PREV_TARGET]), PREDICTOR
+
+
+@njit(cache=True, nogil=True)
+def phase_to_updates(ist: np.ndarray, ctl: np.ndarray) -> bool:
+    """After a tick: once, the clock's phase set so that updates arrive mid-way between ticks
+    (design §11.12). The arrival of each update ``PHASE_FIRST … PHASE_LAST`` (its kernel
+    stamp) is taken modulo the tick period, unwrapped about the first; after the last, the
+    tick grid (``T_START``, ``DEADLINE``) moves by less than half a period so that their mean
+    falls half a period after a tick (the shift in ``ist[PHASE_SHIFT]``). Returns True when it
+    moved (the caller re-arms its tick timer)."""
+    if ist[PHASE_N] < 0 or ist[UPDATES] == ist[PHASE_SEEN] or ist[UPDATES] < PHASE_FIRST:
+        return False
+    ist[PHASE_SEEN] = ist[UPDATES]
+    period = ctl[PERIOD]
+    half = period // 2
+    p = (ist[T_UPDATE] - ist[T_START]) % period
+    if ist[PHASE_N] == 0:
+        ist[PHASE_REF] = p
+    ist[PHASE_SUM] += (p - ist[PHASE_REF] + half) % period - half
+    ist[PHASE_N] += 1
+    if ist[UPDATES] < PHASE_LAST:
+        return False
+    mean = ist[PHASE_REF] + ist[PHASE_SUM] // ist[PHASE_N]
+    shift = mean % period - half
+    ist[T_START] += shift
+    ist[DEADLINE] += shift
+    ist[PHASE_SHIFT] = shift
+    ist[PHASE_N] = -1
+    return True
 
 
 @njit(cache=True, nogil=True)
@@ -185,6 +226,8 @@ def control_virtual(fds: np.ndarray, inbox: np.ndarray, inbox_bytes: np.ndarray,
         code, c, phase = controller_tick(ist, fst, ctl, now)
         if code != TICKED:
             return code
+        if phase_to_updates(ist, ctl):
+            rearm_ticks(fds, ist[DEADLINE] - ctl[SPIN], ctl[PERIOD], ts)
         if ctl[ROCK]:
             lab.sc[ROCK_SLOT] = src[3]
         check = limit_check(limits, ref, c, dt, ist[TICK] == 0)  # as Lab.command
@@ -208,6 +251,7 @@ def warmup() -> None:
     ist = np.zeros(fastpath.N_STATE, np.int64)
     ctl = parameters(1, 1, 1, 0, 1, False)
     controller_tick(ist, np.zeros(4), ctl, 0)
+    phase_to_updates(ist, ctl)
     take_readings(np.zeros(3), np.zeros(1), np.zeros(1), 0.0)
     record_row(np.zeros((2, 5)), np.zeros(2, np.int64), np.zeros(1), 0.0, 0.0, 0.0, 0,
                np.zeros(1))

@@ -40,8 +40,9 @@ AVAILABLE = sys.platform == "linux" and struct.calcsize("P") == 8
 # int64 session state shared by the Python path and the kernels: the messages', then the
 # controller's (rtdst.lab.network.controller)
 (HAVE, HAS_UPDATE, T_DEAD, T_UPDATE, UPDATES, LATE, TICKS_SINCE_UPDATE, N_GAPS, LATE_NS, ARRIVAL,
- SENT, TICK, DEADLINE, RESUMED, T_START, OVERRUNS, LAB_CODE, GAP) = range(18)
-N_STATE = 18
+ SENT, TICK, DEADLINE, RESUMED, T_START, OVERRUNS, LAB_CODE, GAP, PHASE_SEEN, PHASE_REF,
+ PHASE_SUM, PHASE_N, PHASE_SHIFT) = range(23)
+N_STATE = 23
 # float64 session state
 TARGET, PREV_TARGET, START, COMMAND = range(4)
 MAX_GAPS = 1000  # late gaps kept (ms)
@@ -260,6 +261,19 @@ def _shift(inbox_bytes: np.ndarray, used: int, have: int, ist: np.ndarray) -> No
     ist[HAVE] = have - used
 
 
+@njit(nogil=True)
+def rearm_ticks(fds: np.ndarray, first_ns: int, period_ns: int, ts: np.ndarray) -> bool:
+    """The tick timer ``fds[4]`` (if any) moved to expire at ``first_ns`` and every
+    ``period_ns`` after (``ts[2:6]`` its itimerspec); whether it worked."""
+    if fds[4] < 0:
+        return True
+    ts[2] = period_ns // 1_000_000_000
+    ts[3] = period_ns % 1_000_000_000
+    ts[4] = first_ns // 1_000_000_000
+    ts[5] = first_ns % 1_000_000_000
+    return _timerfd_settime(fds[4], _TFD_TIMER_ABSTIME, ts.ctypes.data + 16, 0) == 0
+
+
 class CompiledPath:
     """The scratch a session's :func:`serve_until` needs, made once per session: for TCP the
     connection and the listener, for UDP the socket and the client's address ``peer``."""
@@ -271,7 +285,7 @@ class CompiledPath:
         self.msghdr = np.zeros(7, np.int64)
         self.iov = np.zeros(2, np.int64)
         self.control = np.zeros(8, np.int64)
-        self.ts = np.zeros(2, np.int64)
+        self.ts = np.zeros(6, np.int64)  # a timespec, then an itimerspec (rearm_ticks)
         self.addr = np.zeros(0 if peer is None else 4, np.int64)
         if peer is not None:
             self.addr[2:] = np.frombuffer(sockaddr_in(*peer), np.int64)
@@ -283,12 +297,10 @@ class CompiledPath:
         fd = _timerfd_create(CLOCK_MONOTONIC, _TFD_NONBLOCK_CLOEXEC)
         if fd < 0:
             raise OSError(ctypes.get_errno(), "timerfd_create failed")
-        spec = np.array([period_ns // 10**9, period_ns % 10**9, first_ns // 10**9,
-                         first_ns % 10**9], np.int64)  # struct itimerspec
-        if _timerfd_settime(fd, _TFD_TIMER_ABSTIME, spec.ctypes.data, 0) != 0:
-            os.close(fd)
-            raise OSError(ctypes.get_errno(), "timerfd_settime failed")
         self.fds[4] = fd
+        if not rearm_ticks(self.fds, first_ns, period_ns, self.ts):
+            self.close()
+            raise OSError(ctypes.get_errno(), "timerfd_settime failed")
 
     def close(self) -> None:
         """Release the tick timer (idempotent)."""

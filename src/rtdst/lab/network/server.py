@@ -72,6 +72,7 @@ from rtdst.lab.network.fastpath import (
     MAX_GAPS,
     N_GAPS,
     OVERRUNS,
+    PHASE_SHIFT,
     SENT,
     T_DEAD,
     TARGET,
@@ -263,6 +264,7 @@ class SessionSummary:
     watchdog: list[dict[str, object]] = field(default_factory=list)
     controller_overruns: int = 0
     controller: str = ""  # "compiled" (the whole loop, design §11.9) or "python"
+    tick_phase_shift_us: float = 0.0  # the clock phased to the updates (design §11.12)
     scheduling: str = ""
     sizes: str = ""
     record: Path | None = None
@@ -480,6 +482,7 @@ class LabServer:
             "updates": sm.updates, "late_updates": sm.late_updates,
             "late_gaps_ms": json.dumps(sm.late_gaps_ms), "watchdog": json.dumps(sm.watchdog),
             "controller_overruns": sm.controller_overruns, "controller": sm.controller,
+            "tick_phase_shift_us": sm.tick_phase_shift_us,
             "scheduling": sm.scheduling, "sizes": sm.sizes,
             "config": self.config_toml,
         })
@@ -552,6 +555,7 @@ class _Session:
         sm, ist = self.summary, self.ist
         sm.updates, sm.late_updates = int(ist[UPDATES]), int(ist[LATE])
         sm.controller_overruns = int(ist[OVERRUNS])
+        sm.tick_phase_shift_us = float(ist[PHASE_SHIFT]) * 1e-3
         sm.late_gaps_ms = [float(g) for g in self.gaps[:ist[N_GAPS]]]
 
     def _stranger(self, peer, nbytes: int) -> None:
@@ -852,6 +856,9 @@ class _Session:
             code, c, phase = controller_tick(ist, fst, ctl, now)
             if code != controller.TICKED:
                 self._watchdog(code)
+            if controller.phase_to_updates(ist, ctl) and self._compiled is not None:
+                self._compiled.arm_ticks(int(ist[controller.DEADLINE] - spin_ns),
+                                         int(ctl[controller.PERIOD]))
             self._step(c, phase)
 
     def _run_compiled(self, ctl: np.ndarray) -> None:
