@@ -17,6 +17,8 @@ runs its loop:
 
 So a message that arrives during a tick waits for a compiled tick (a few µs) instead of a
 Python one (20–30 µs), and the Python interpreter is off the lab's hot path altogether.
+Once per session both loops phase the tick grid to the updates (:func:`phase_to_updates`,
+design §11.12), so that on a shared core no round trip meets a tick's timer wake-up.
 
 The state lives in the session's arrays: the int64 ``ist`` (slots of
 :mod:`~rtdst.lab.network.fastpath`, and the controller's below), the float64 ``fst``, the

@@ -820,8 +820,9 @@ class _Session:
         away, then spins. Before each tick it takes in whatever has arrived, so that an
         update that came while this process was not running (a tick, a stall of its own) is
         never judged missing. The tick itself is :func:`~rtdst.lab.network.controller.
-        controller_tick`; with the virtual lab the whole loop is compiled
-        (:meth:`_run_compiled`)."""
+        controller_tick`, after which the grid is phased once to the updates
+        (:func:`~rtdst.lab.network.controller.phase_to_updates`, design §11.12); with the
+        virtual lab the whole loop is compiled (:meth:`_run_compiled`)."""
         self._setup_reader()
         o = self.opt
         ctl = controller.parameters(
