@@ -335,6 +335,7 @@ def warmup() -> None:
                         path.iov, path.control, path.ts, ist, np.zeros(4), np.zeros(MAX_GAPS),
                         np.zeros(6), code, np.ones(1), np.zeros(2), np.zeros(3), code,
                         np.ones(1), path.addr)
+            rearm_ticks(path.fds, 0, 1, path.ts)  # no timer here: compiled, nothing armed
         arrival_from_stamp(0, 0, 0, 0)
         record_update(ist, np.zeros(4), np.zeros(1), 0.0, 0, False)
         fill_reply(np.zeros(2), np.zeros(3), code, np.ones(1), 0, 2)
