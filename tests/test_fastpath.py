@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import socket
 import struct
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -228,3 +230,16 @@ def test_with_the_tick_timer_a_wait_ends_at_its_expiry_and_answers_meanwhile(pai
         side.path.close()
         side.path.close()
     assert side.path.fds[4] == -1
+
+
+def test_warmup_compiles_every_kernel_the_server_calls_with_its_clock_running():
+    """In a fresh process (nothing compiled yet): after ``fastpath.warmup()`` the kernels that
+    are not cached on disk (they hold libc pointers) are compiled, so that no session compiles
+    one with its clock running (``rearm_ticks`` took 627 ms when it was not)."""
+    code = ("from rtdst.lab.network import fastpath as fp\n"
+            "fp.warmup()\n"
+            "print([f.__name__ for f in (fp.serve_until, fp.rearm_ticks, fp.now_ns)"
+            " if not f.signatures])\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
