@@ -68,8 +68,9 @@ PERIOD, BUDGET, FIRST, SPIN, NPER, ROCK = range(6)
 N_PARAMETERS = 6
 # the phase of a row
 WAITING, CORRECTOR, PREDICTOR, RAMP = 0, 1, 2, 3
-# what controller_tick and control_virtual return besides fastpath's codes (0–3)
-TICKED, NO_FIRST_UPDATE, WATCHDOG, LIMIT, LAB_FAILED, BLOCK_FULL = range(4, 10)
+# what controller_tick and control_virtual return besides serve_until's codes (after them)
+TICKED, NO_FIRST_UPDATE, WATCHDOG, LIMIT, LAB_FAILED, BLOCK_FULL = range(
+    fastpath.ODD_DATAGRAM + 1, fastpath.ODD_DATAGRAM + 7)
 TOUCH = 512  # float64 per page: one page of the spare record block touched per row
 # the updates whose arrival phases the clock (design §11.12): not the first ones (the first
 # command goes before the numerical side's clock starts)
