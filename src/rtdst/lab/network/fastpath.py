@@ -233,11 +233,12 @@ def serve_until(deadline: int, fds: np.ndarray, inbox: np.ndarray,
                 if udp:  # a datagram goes whole or not at all
                     s = _sendto(fds[0], tx.ctypes.data, nb, 0, addr.ctypes.data + 16, 16)
                     sent = nb if s == nb else 0
-                while sent < nb:
-                    s = _send(fds[0], tx.ctypes.data + sent, nb - sent, 0)
-                    if s <= 0:
-                        break
-                    sent += s
+                else:
+                    while sent < nb:
+                        s = _send(fds[0], tx.ctypes.data + sent, nb - sent, 0)
+                        if s <= 0:
+                            break
+                        sent += s
                 ist[T_DEAD] = now_ns(CLOCK_MONOTONIC, ts)
                 if sent < nb:
                     ist[SENT] = sent
