@@ -229,8 +229,11 @@ def control_virtual(fds: np.ndarray, inbox: np.ndarray, inbox_bytes: np.ndarray,
         code, c, phase = controller_tick(ist, fst, ctl, now)
         if code != TICKED:
             return code
-        if phase_to_updates(ist, ctl):
-            rearm_ticks(fds, ist[DEADLINE] - ctl[SPIN], ctl[PERIOD], ts)
+        if phase_to_updates(ist, ctl) and not rearm_ticks(fds, ist[DEADLINE] - ctl[SPIN],
+                                                          ctl[PERIOD], ts):
+            ist[T_START] -= ist[PHASE_SHIFT]  # the timer stayed: so does the grid
+            ist[DEADLINE] -= ist[PHASE_SHIFT]
+            ist[PHASE_SHIFT] = 0
         if ctl[ROCK]:
             lab.sc[ROCK_SLOT] = src[3]
         check = limit_check(limits, ref, c, dt, ist[TICK] == 0)  # as Lab.command
