@@ -7,6 +7,7 @@ nav:
   - Design of record: design.md
   - API reference:
       - rtdst: api/rtdst.md
+      - host: api/host.md
       - config: api/config.md
       - substructures: api/substructures.md
       - branch: api/branch.md

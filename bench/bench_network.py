@@ -60,7 +60,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _common import busy_loop_gaps, machine, write_json
-from rtdst.realtime.cpu_latency import cpus_awake
+from rtdst.host.cpu_latency import cpus_awake
 
 RTDST = Path(sys.executable).with_name("rtdst")
 RATE = 1024.0

@@ -22,9 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
+from rtdst.host.scheduling import realtime_priority
+from rtdst.host.timing import timing_stats
 from rtdst.lab import LabSetup, Specimen, VirtualLab
 from rtdst.realtime.compensation import AdaptiveDelayEstimator, PolynomialExtrapolator
-from rtdst.realtime.executive import realtime_priority, timing_stats
 from rtdst.realtime.soil_step import DENSE_KERNELS, MODAL_KERNELS, SoilStateSpace
 
 RATE = 1024.0

@@ -40,9 +40,9 @@ CPU, SERVER_PRIORITY, CLIENT_PRIORITY = 1, 51, 50
 def child(segment: int, segments: int, udp: bool) -> dict[str, object]:
     """One session with the phase sweep; run in a child process (its code from PYTHONPATH)."""
     from rtdst.config import paper_config
+    from rtdst.host.cpu_latency import cpus_awake
     from rtdst.lab.base import LabSetup
     from rtdst.lab.network import NetworkLab
-    from rtdst.realtime.cpu_latency import cpus_awake
     from rtdst.results import open_result
 
     records = Path(tempfile.mkdtemp(prefix="rtdst-tick-phase-"))

@@ -1,5 +1,5 @@
 """Idle CPUs kept polling during a real-time run (design §11.11): the CPU latency request
-(:mod:`rtdst.realtime.cpu_latency`) — what it writes and holds, its refusal, the loop's record
+(:mod:`rtdst.host.cpu_latency`) — what it writes and holds, its refusal, the loop's record
 of it, and, where this machine lets a test ask, that Linux's idle governor obeys it."""
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from rtdst.realtime import cpu_latency
-from rtdst.realtime.cpu_latency import DEVICE, cpus_awake
+from rtdst.host import cpu_latency
+from rtdst.host.cpu_latency import DEVICE, cpus_awake
 from rtdst.realtime.executive import OverrunPolicy, run_realtime
 
 

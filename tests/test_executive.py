@@ -7,15 +7,10 @@ import time
 import numpy as np
 import pytest
 
+from rtdst.host.timing import timing_stats
 from rtdst.lab import LabSetup, LimitExceeded, Specimen, TableLimits, VirtualLab
-from rtdst.realtime.executive import (
-    OverrunPolicy,
-    RampDown,
-    RunOutcome,
-    ramp_values,
-    run_realtime,
-    timing_stats,
-)
+from rtdst.lab.stopping import ramp_values
+from rtdst.realtime.executive import OverrunPolicy, RampDown, RunOutcome, run_realtime
 
 # a loaded machine may make any step late: tests not about overruns tolerate them
 TOLERANT = OverrunPolicy(max_overruns=None)

@@ -480,7 +480,7 @@ def test_the_compiled_controller_steps_the_lab_as_lab_command_does(request, tran
     rec = _wait_new_record(server, before)
     assert rec.attrs["controller"] == "compiled" and rec.attrs["completed"] == 1
     assert rec.attrs["updates"] == 48
-    from rtdst.realtime.cpu_latency import DEVICE  # `lab serve` asks by default (§11.11)
+    from rtdst.host.cpu_latency import DEVICE  # `lab serve` asks by default (§11.11)
     idle = "idle CPUs poll" if os.access(DEVICE, os.W_OK) else "CPU latency request refused"
     assert f"idle CPUs: {idle}" in rec.attrs["scheduling"], rec.attrs["scheduling"]
     if udp:

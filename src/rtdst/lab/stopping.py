@@ -258,3 +258,19 @@ class LabStop:
     def record(self) -> np.ndarray:
         """The rows sent: command, reference velocity and displacement, phase, achieved."""
         return self.planner.buffer[:self.sent]
+
+
+def ramp_values(start: float, n: int, shape: str = "cosine") -> np.ndarray:
+    """``n`` commands from just below ``start`` to exactly 0, monotone in magnitude."""
+    if n < 1:
+        return np.zeros(0)
+    s = np.arange(1, n + 1) / n
+    if shape == "linear":
+        w = 1.0 - s
+    elif shape == "cosine":
+        w = 0.5 * (1.0 + np.cos(np.pi * s))
+    else:
+        raise ValueError(f"ramp shape must be 'linear' or 'cosine', not {shape!r}")
+    out = start * w
+    out[-1] = 0.0
+    return out

@@ -5,7 +5,6 @@
 - :mod:`~rtdst.realtime.compensation` — delay compensation: polynomial extrapolation,
   adaptive delay estimation, offline cross-correlation delay.
 - :mod:`~rtdst.realtime.executive` — the fixed-rate loop runner (:func:`run_realtime`).
-- :mod:`~rtdst.realtime.cpu_latency` — idle CPUs kept polling while a loop runs.
 
 :func:`warmup` compiles (or loads from numba's cache) every per-step kernel of this package
 and of :mod:`rtdst.lab`, so that nothing is compiled once the clock runs.

@@ -32,15 +32,13 @@ is paused during the loop. Compile every kernel before the clock starts (``warmu
 allows it (Linux, root or CAP_SYS_NICE), so that ordinary processes cannot preempt a step;
 the previous policy is restored afterwards, and a refusal is noted in ``RunOutcome.notes``.
 ``cpus_awake`` (opt-in, real time only) holds a CPU latency request of 0 µs for the loop's
-duration, so that idle CPUs poll instead of halting (:mod:`~rtdst.realtime.cpu_latency`);
+duration, so that idle CPUs poll instead of halting (:mod:`~rtdst.host.cpu_latency`);
 what was granted is ``RunOutcome.cpu_idle``.
 """
 
 from __future__ import annotations
 
-import gc
 import math
-import os
 import time
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
@@ -49,9 +47,13 @@ from typing import Literal, Protocol
 
 import numpy as np
 
+from rtdst.host import cpu_latency
+from rtdst.host.memory import paused_gc, prefaulted
+from rtdst.host.scheduling import realtime_priority
+from rtdst.host.timing import timing_stats
 from rtdst.interrupts import signal_name, stop_signals
 from rtdst.lab.base import LabError, LimitExceeded
-from rtdst.realtime import cpu_latency
+from rtdst.lab.stopping import ramp_values
 from rtdst.realtime.watchdog import LabUnresponsive, Watchdog
 
 
@@ -111,44 +113,6 @@ class RampDown:
             start = 0.0
         np.multiply(self._weights, start, out=self._out)
         return self._out, f"{note}table command ramped to zero"
-
-
-def ramp_values(start: float, n: int, shape: str = "cosine") -> np.ndarray:
-    """``n`` commands from just below ``start`` to exactly 0, monotone in magnitude."""
-    if n < 1:
-        return np.zeros(0)
-    s = np.arange(1, n + 1) / n
-    if shape == "linear":
-        w = 1.0 - s
-    elif shape == "cosine":
-        w = 0.5 * (1.0 + np.cos(np.pi * s))
-    else:
-        raise ValueError(f"ramp shape must be 'linear' or 'cosine', not {shape!r}")
-    out = start * w
-    out[-1] = 0.0
-    return out
-
-
-def prefaulted(*shape: int) -> np.ndarray:
-    """``np.zeros(shape)`` with every page touched now, not on first write in the loop.
-
-    ``np.zeros`` maps its pages lazily; the first write to each then faults inside a step —
-    with transparent huge pages that is a 2 MB zeroing (or a compaction), long enough for an
-    overrun. Arrays the loop writes are made with this before the clock starts.
-    """
-    out = np.empty(shape)
-    out.fill(0.0)
-    return out
-
-
-def timing_stats(values_us: np.ndarray) -> dict[str, float]:
-    """``{median, p99, p999, max}`` of a timing array (µs); NaNs when empty."""
-    v = np.asarray(values_us, float)
-    if v.size == 0:
-        return {"median": math.nan, "p99": math.nan, "p999": math.nan, "max": math.nan}
-    q = np.percentile(v, [50.0, 99.0, 99.9])
-    return {"median": float(q[0]), "p99": float(q[1]), "p999": float(q[2]),
-            "max": float(v.max())}
 
 
 @dataclass
@@ -313,21 +277,6 @@ def _loop_conditions(pause_gc: bool, rt_priority: int | None,
             restore()
 
 
-@contextmanager
-def paused_gc(pause: bool = True) -> Iterator[None]:
-    """The garbage collector paused (``pause``) and restored after: a collection of a large
-    heap stalls a fixed-rate loop for milliseconds; a loop that makes no reference cycles
-    frees everything by reference counting anyway."""
-    was = gc.isenabled()
-    if pause:
-        gc.disable()
-    try:
-        yield
-    finally:
-        if pause and was:
-            gc.enable()
-
-
 def run_realtime(step_fn: Callable[[int], object], n_steps: int, rate_hz: float, *,
                  realtime: bool = True, overrun: OverrunPolicy | None = None,
                  ramp: Ramp | None = None,
@@ -386,28 +335,6 @@ def run_realtime(step_fn: Callable[[int], object], n_steps: int, rate_hz: float,
     return RunOutcome(loop.done, n_steps, loop.reason, float(rate_hz), realtime,
                       compute[:loop.done].copy(), late[:loop.done].copy(), loop.overruns,
                       elapsed, ramp_cmds, loop.error, notes, loop.cause, cpu_idle)
-
-
-def realtime_priority(priority: int, notes: list[str] | None = None
-                      ) -> Callable[[], None] | None:
-    """Switch this process to ``SCHED_FIFO`` at ``priority``; returns a function restoring
-    the previous policy, or ``None`` (with a note) when the OS refuses."""
-    try:
-        old_policy = os.sched_getscheduler(0)
-        old_param = os.sched_getparam(0)
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
-    except (AttributeError, OSError, ValueError) as exc:
-        if notes is not None:
-            notes.append(f"real-time priority {priority} not granted: {exc}")
-        return None
-
-    def restore() -> None:
-        try:
-            os.sched_setscheduler(0, old_policy, old_param)
-        except OSError:  # pragma: no cover
-            pass
-
-    return restore
 
 
 def _stop_table(ramp: Ramp, first_step: int, rate_hz: float, realtime: bool, spin_ns: int,

@@ -45,11 +45,11 @@ from scipy import signal
 
 from rtdst.branch.model import SystemModel
 from rtdst.config.schema import Compensation
+from rtdst.host.memory import prefaulted
 from rtdst.lab.base import Lab, LabSetup, TableLimits, validate_measurement
 from rtdst.lab.stopping import LabStop
 from rtdst.motion import Excitation
 from rtdst.realtime.compensation import Compensator, CompensatorContext, build_compensator
-from rtdst.realtime.executive import prefaulted
 from rtdst.realtime.rocking import (
     Equivalence,
     ReadingCorrection,

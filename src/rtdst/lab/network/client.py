@@ -24,12 +24,13 @@ import time
 import numpy as np
 
 from rtdst.config.schema import NetworkLabConfig
+from rtdst.host.memory import prefaulted
+from rtdst.host.timing import timing_stats
 from rtdst.lab.base import Lab, LabError, LabSetup, Measurement
 from rtdst.lab.network import channels
 from rtdst.lab.network.channels import ChannelMap
 from rtdst.lab.network.link import ClientLink, LinkLost
 from rtdst.lab.network.simapp import Action, Frame
-from rtdst.realtime.executive import prefaulted, timing_stats
 
 _SPARE_STEPS = 1 << 16  # room for the ramp-down after the planned steps
 

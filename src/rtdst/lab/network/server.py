@@ -49,6 +49,9 @@ import numpy as np
 import xarray as xr
 
 from rtdst import status
+from rtdst.host import cpu_latency
+from rtdst.host.memory import paused_gc, prefaulted
+from rtdst.host.scheduling import realtime_priority
 from rtdst.interrupts import deferred_signals
 from rtdst.lab.base import Lab, LabError, LabSetup, LimitExceeded, TableLimits
 from rtdst.lab.network import channels, controller, fastpath
@@ -96,9 +99,8 @@ from rtdst.lab.network.simapp import (
     ProtocolError,
     Sizes,
 )
+from rtdst.lab.stopping import ramp_values
 from rtdst.lab.virtual import VirtualLab
-from rtdst.realtime import cpu_latency
-from rtdst.realtime.executive import paused_gc, prefaulted, ramp_values, realtime_priority
 
 PHASES = "0 waiting for the first update, 1 corrector, 2 predictor (update late), 3 ramp-down"
 _BLOCK = 1 << 16  # record rows per block
