@@ -462,7 +462,7 @@ def test_the_compiled_controller_steps_the_lab_as_lab_command_does(request, tran
     lab is deterministic, its noise seeded): the kernel checks, steps and records the lab as
     the Python loop does. Over UDP a stranger's datagram in the middle is refused with a
     message and the session goes on."""
-    from rtdst.lab.cli import _physical
+    from rtdst.cli.lab import _physical
     from rtdst.lab.factory import lab_from_config, table_limits
     from simapp_peer import paced_client
 

@@ -8,7 +8,17 @@ from typing import Annotated
 
 import typer
 
-from rtdst.cli_common import ForceOpt, SetOpt, console, fail, guarded, input_files, parse_sets
+from rtdst.cli.common import (
+    ForceOpt,
+    SetOpt,
+    check_outputs,
+    console,
+    fail,
+    guarded,
+    input_files,
+    load,
+    parse_sets,
+)
 
 
 def _pair(text: str, what: str) -> tuple[float, float]:
@@ -47,7 +57,6 @@ def identify_command(
 ) -> None:
     """Drive the table (specimen on) with band-limited noise, estimate its frequency response
     and fit a delay + low-order model; print or write it as [test.table_model]."""
-    from rtdst.cli import _check_outputs, _load
     from rtdst.lab.factory import lab_from_config, table_limits
     from rtdst.lab.identify import (
         check_drive,
@@ -59,10 +68,10 @@ def identify_command(
     )
     from rtdst.workflow import build
 
-    _check_outputs({"--out": out, "--plot": plot}, input_files(config), force)
+    check_outputs({"--out": out, "--plot": plot}, input_files(config), force)
     overrides = ({"test.lab": "network", "test.network.url": lab} if "://" in lab
                  else {"test.lab": lab})
-    cfg = _load(config, {**overrides, **parse_sets(set_)})
+    cfg = load(config, {**overrides, **parse_sets(set_)})
     model = build(cfg, "reduced")
     physical = next((b for b in model.buildings if b.role == "physical"), None)
     if physical is None:

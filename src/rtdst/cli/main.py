@@ -21,7 +21,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from rtdst import exitcodes
-from rtdst.cli_common import (
+from rtdst.cli.common import (
     CpusAwakeOpt,
     ForceOpt,
     SetOpt,
@@ -33,9 +33,11 @@ from rtdst.cli_common import (
     parse_sets,
     state,
 )
-from rtdst.config import ConfigError, SystemConfig, load_config, paper_config, paper_template
-from rtdst.config import with_overrides as _with_overrides
-from rtdst.lab.cli import lab_app
+from rtdst.cli.common import check_outputs as _check_outputs
+from rtdst.cli.common import load as _load
+from rtdst.cli.identify import identify_command
+from rtdst.cli.lab import lab_app
+from rtdst.config import ConfigError, SystemConfig, paper_template
 from rtdst.units import G
 
 app = typer.Typer(
@@ -62,20 +64,6 @@ ConfigArg = Annotated[
 
 
 _fail = fail
-
-
-def _load(path: Path | None, overrides: dict[str, Any] | None = None,
-          sets: list[str] | None = None) -> SystemConfig:
-    """The configuration (or the paper's), with the command's options and ``--set`` applied
-    (``--set`` last: it wins)."""
-    updates = {**(overrides or {}), **parse_sets(sets)}
-    try:
-        cfg = paper_config() if path is None else load_config(path)
-        if updates:
-            cfg = _with_overrides(cfg, updates, None if path is None else path.parent)
-        return cfg
-    except ConfigError as error:
-        fail(str(error))
 
 
 @contextmanager
@@ -136,15 +124,6 @@ def _record_inputs(cfg: SystemConfig, config: Path | None) -> list[Path]:
 def _warn(warnings: list[str]) -> None:
     for text in warnings:
         err.print(f"[bold yellow]warning:[/] {text}", highlight=False, soft_wrap=True)
-
-
-def _check_outputs(outputs: dict[str, Path | None], inputs: list[Path], force: bool) -> None:
-    from rtdst.results import OutputPathError, check_outputs
-
-    try:
-        check_outputs(outputs, inputs, force)
-    except OutputPathError as error:
-        fail(str(error))
 
 
 @app.command()
@@ -556,7 +535,5 @@ def paper(
     if result.failed:
         raise typer.Exit(exitcodes.CASES_FAILED)
 
-
-from rtdst.lab.identify_cli import identify_command  # noqa: E402 (the command's own module)
 
 app.command("identify")(identify_command)

@@ -10,7 +10,7 @@ import typer
 from rich.table import Table
 
 from rtdst import exitcodes
-from rtdst.cli_common import CpusAwakeOpt, SetOpt, console, err, fail, guarded
+from rtdst.cli.common import CpusAwakeOpt, SetOpt, console, err, fail, guarded, load
 
 lab_app = typer.Typer(no_args_is_help=True, add_completion=False,
                       help="The lab side of a networked test (OpenFresco SimApp protocol).")
@@ -31,8 +31,6 @@ def _physical(cfg):
 
 def _load(config: Path | None, sets: list[str] | None):
     """The configuration with ``--set`` applied, as every rtdst command reads it."""
-    from rtdst.cli import _load as load
-
     return load(config, None, sets)
 
 

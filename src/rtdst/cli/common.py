@@ -22,6 +22,7 @@ from rich.console import Console
 from rich.markup import escape
 
 from rtdst import exitcodes
+from rtdst.config import ConfigError, SystemConfig, load_config, paper_config, with_overrides
 from rtdst.interrupts import signal_name, stop_signals
 
 console = Console()
@@ -124,3 +125,29 @@ def guarded(command: F) -> F:
 def input_files(config: Path | None, *more: str | Path | None) -> list[Path]:
     """The files a command reads (configuration and any others given), for output checks."""
     return [Path(p) for p in (config, *more) if p is not None and Path(p).is_file()]
+
+
+def load(path: Path | None, overrides: dict[str, Any] | None = None,
+         sets: list[str] | None = None) -> SystemConfig:
+    """The configuration (or the paper's), with the command's options and ``--set`` applied
+    (``--set`` last: it wins)."""
+    updates = {**(overrides or {}), **parse_sets(sets)}
+    try:
+        cfg = paper_config() if path is None else load_config(path)
+        if updates:
+            cfg = with_overrides(cfg, updates, None if path is None else path.parent)
+        return cfg
+    except ConfigError as error:
+        fail(str(error))
+
+
+def check_outputs(outputs: dict[str, Path | None], inputs: list[Path], force: bool) -> None:
+    """Outputs checked before a run starts (design §9.1): never overwritten without
+    ``--force``, never one of the inputs."""
+    from rtdst.results import OutputPathError
+    from rtdst.results import check_outputs as check
+
+    try:
+        check(outputs, inputs, force)
+    except OutputPathError as error:
+        fail(str(error))
