@@ -158,3 +158,16 @@ def test_overrides_are_validated():
         with_overrides(paper_config(), {"soil.layers[7].density": 1.0})
     with pytest.raises(ConfigError, match="Input should be greater than 0"):
         with_overrides(paper_config(), {"ground_motion.pga_g": -0.1})
+
+
+def test_the_configuration_lists_exactly_the_records_and_compensators_the_stages_build():
+    """The names `rtdst.config.registry` accepts are the ones motion and the loop register
+    (design §10.5): validation at the configuration's level cannot drift from what exists."""
+    from rtdst.config.registry import BUILTIN_RECORDS, COMPENSATION_METHODS, check_listed
+    from rtdst.motion.records import known_records
+    from rtdst.realtime.compensation import compensator_names
+
+    assert set(known_records()) == set(BUILTIN_RECORDS)
+    assert set(compensator_names()) == set(COMPENSATION_METHODS)
+    with pytest.raises(ValueError, match=r"not listed in rtdst\.config\.registry"):
+        check_listed("compensation method", "smith", COMPENSATION_METHODS)

@@ -15,13 +15,13 @@ from rtdst.config import paper_config, with_overrides
 from rtdst.config.sizes import (
     SizeError,
     available_bytes,
-    check_run_size,
     check_soil_size,
     check_steps,
     record_warnings,
     soil_bytes,
     soil_dofs,
 )
+from rtdst.workflow import check_run_size
 
 GB = 1e9
 

@@ -15,7 +15,7 @@ The top-level names are loaded on first use, so ``import rtdst`` stays cheap::
 from importlib import import_module
 from typing import TYPE_CHECKING, Any
 
-__version__ = "0.1.0"
+from rtdst.version import __version__
 
 if TYPE_CHECKING:  # the lazy names below, for type checkers and IDEs
     from rtdst.config import ConfigError, load_config, paper_config

@@ -22,7 +22,7 @@ import xarray as xr
 from rtdst.branch.model import Progress, SystemModel, build
 from rtdst.branch.section import SoilModes
 from rtdst.config import SystemConfig, dumps_config
-from rtdst.config.sizes import check_steps, record_warnings
+from rtdst.config.sizes import available_bytes, check_soil_size, check_steps, record_warnings
 from rtdst.lab import Lab, lab_from_config
 from rtdst.lab.factory import table_limits
 from rtdst.motion import Excitation, G, Record, load_record, make_excitation, prepare
@@ -33,7 +33,18 @@ from rtdst.realtime.results import result_of_test
 from rtdst.results import to_dataset
 from rtdst.solvers import simulate_monolithic
 
-__all__ = ["build", "excitation_for", "run_test", "simulate"]
+__all__ = ["build", "check_run_size", "excitation_for", "run_test", "simulate"]
+
+
+def check_run_size(cfg: SystemConfig, base_dir: Path | None = None, order: str = "reduced",
+                   test: bool = False, available: int | None = None) -> list[str]:
+    """Every size check of a run before it starts; returns warnings (to show the user)."""
+    free = available_bytes() if available is None else available
+    check_soil_size(cfg, order, free)
+    gm = cfg.ground_motion
+    rec = load_record(gm.record, base_dir=base_dir, units=gm.units, dt=gm.record_dt)
+    check_steps(cfg, rec.duration, test, free)
+    return record_warnings(rec.name, rec.dt, rec.duration)
 
 
 def excitation_for(model: SystemModel, motion: Record | None = None,

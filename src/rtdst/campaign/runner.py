@@ -41,7 +41,6 @@ from typing import Any
 import xarray as xr
 
 import rtdst.workflow as workflow
-from rtdst import __version__
 from rtdst.campaign.spec import Campaign, Case
 from rtdst.results import (
     attr_flag,
@@ -53,6 +52,7 @@ from rtdst.results import (
     save,
 )
 from rtdst.results.files import write_text
+from rtdst.version import __version__
 
 CASE_FILE = "case.json"
 SUMMARY_FILE = "campaign.json"

@@ -193,8 +193,8 @@ def modes(
                                          "modes": rows}, indent=2))
         console.print(f"wrote {json_out}")
     if vtk is not None:
+        from rtdst.results.vtk import write_modes_vtk
         from rtdst.substructures.soil import build_soil
-        from rtdst.substructures.vtk import write_modes_vtk
 
         with _progress() as progress:
             soil = build_soil(cfg, progress)
@@ -238,9 +238,8 @@ def simulate(
     force: ForceOpt = False,
 ) -> None:
     """Monolithic numerical simulation of the coupled system (paper §4.2)."""
-    from rtdst.config.sizes import check_run_size
     from rtdst.results import export_mat, peaks, save, write_summary
-    from rtdst.workflow import build, excitation_for
+    from rtdst.workflow import build, check_run_size, excitation_for
     from rtdst.workflow import simulate as run_simulation
 
     cfg = _load(config, _option_overrides(record=record, pga=_pga(pga), duration=duration,
@@ -320,9 +319,8 @@ def run_test_command(
     Exit code 0 when every step ran, 3 when the test stopped early (limit, overrun, NaN,
     signal), 4 when the lab failed or stopped answering; the file is written either way.
     """
-    from rtdst.config.sizes import check_run_size
     from rtdst.results import attr_flag, export_mat, save
-    from rtdst.workflow import build, excitation_for, run_test
+    from rtdst.workflow import build, check_run_size, excitation_for, run_test
     from rtdst.workflow import simulate as run_simulation
 
     cfg = _load(config, _option_overrides(record=record, pga=_pga(pga), duration=duration,

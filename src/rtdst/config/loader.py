@@ -9,6 +9,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from rtdst.config.registry import BUILTIN_RECORDS
 from rtdst.config.schema import SystemConfig
 
 _TOLERANCE = 1e-6
@@ -141,10 +142,8 @@ def _building_problems(cfg: SystemConfig) -> Problems:
 
 def _record_problems(cfg: SystemConfig, base_dir: Path | None) -> Problems:
     """The record is a built-in name or an existing file."""
-    from rtdst.motion.records import known_records
-
     record = cfg.ground_motion.record
-    if record.lower() in known_records():
+    if record.lower() in BUILTIN_RECORDS:
         return []
     path = Path(record)
     if base_dir is not None and not path.is_absolute():
@@ -155,7 +154,7 @@ def _record_problems(cfg: SystemConfig, base_dir: Path | None) -> Problems:
     except (OSError, ValueError):  # a name no file system accepts (NUL, too long)
         pass
     return [("ground_motion.record", f"{record!r} is neither a built-in record "
-             f"({', '.join(sorted(known_records()))}) nor an existing file")]
+             f"({', '.join(BUILTIN_RECORDS)}) nor an existing file")]
 
 
 def system_problems(cfg: SystemConfig, base_dir: Path | None = None) -> Problems:

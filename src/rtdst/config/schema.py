@@ -26,6 +26,7 @@ from pydantic import (
     model_validator,
 )
 
+from rtdst.config.registry import COMPENSATION_METHODS
 from rtdst.units import G
 
 Ratio = Annotated[float, Field(ge=0.0, lt=1.0)]
@@ -427,9 +428,7 @@ class Compensation(_Section):
     @field_validator("method")
     @classmethod
     def _registered(cls, value: str) -> str:
-        from rtdst.realtime.compensation import compensator_names
-
-        names = compensator_names()
+        names = COMPENSATION_METHODS
         if value not in names:
             raise ValueError(f"unknown compensation method {value!r}; choose one of "
                              f"{', '.join(names)}")

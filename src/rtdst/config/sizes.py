@@ -12,16 +12,16 @@
   run makes (result Dataset, NetCDF encoding, the test's record and timing arrays);
 - :func:`available_bytes` — the machine's available memory (psutil, else /proc/meminfo).
 
-:func:`check_run_size` refuses a run whose estimate exceeds what is available with a
-:class:`SizeError` saying what to change, and :func:`record_warnings` flags a record whose
-time step is implausible for a ground motion (a two-column file with its time in ms).
+:func:`check_soil_size` and :func:`check_steps` refuse a run whose estimate exceeds what is
+available with a :class:`SizeError` saying what to change (``rtdst.workflow.check_run_size``
+applies both with the record loaded), and :func:`record_warnings` flags a record whose time
+step is implausible for a ground motion (a two-column file with its time in ms).
 """
 
 from __future__ import annotations
 
 import math
 import os
-from pathlib import Path
 
 from rtdst.config.schema import SystemConfig
 
@@ -156,16 +156,3 @@ def check_steps(cfg: SystemConfig, record_duration: float, test: bool,
             f"ground_motion.duration to ≤ {span * fit:.4g} s (check ground_motion.time_scale "
             f"= {gm.time_scale:g} and the record's time step)")
     return steps
-
-
-def check_run_size(cfg: SystemConfig, base_dir: Path | None = None, order: str = "reduced",
-                   test: bool = False, available: int | None = None) -> list[str]:
-    """Every size check of a run before it starts; returns warnings (to show the user)."""
-    from rtdst.motion import load_record
-
-    free = available_bytes() if available is None else available
-    check_soil_size(cfg, order, free)
-    gm = cfg.ground_motion
-    rec = load_record(gm.record, base_dir=base_dir, units=gm.units, dt=gm.record_dt)
-    check_steps(cfg, rec.duration, test, free)
-    return record_warnings(rec.name, rec.dt, rec.duration)

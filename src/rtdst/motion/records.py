@@ -26,6 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from rtdst.config.registry import BUILTIN_RECORDS, check_listed
 from rtdst.motion.record import Record, RecordError
 from rtdst.units import GAL, G
 
@@ -46,6 +47,8 @@ _BUILTIN: dict[str, _Builtin] = {}
 
 def _builtin(name: str, description: str) -> Callable[[Callable[[], Record]], Callable[[], Record]]:
     """Register a loader of a built-in record under ``name`` (lower case)."""
+
+    check_listed("built-in record", name, BUILTIN_RECORDS)
 
     def register(load: Callable[[], Record]) -> Callable[[], Record]:
         _BUILTIN[name] = _Builtin(description, load)

@@ -19,7 +19,6 @@ from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 
-from rtdst import __version__
 from rtdst.branch.section import SoilModes
 from rtdst.config import SystemConfig
 from rtdst.motion.record import Record
@@ -35,6 +34,7 @@ from rtdst.report.summary import (
     write_summary_json,
 )
 from rtdst.results import building_names
+from rtdst.version import __version__
 
 _PACKAGES = ("numpy", "scipy", "numba", "xarray", "netCDF4", "scikit-fem", "matplotlib",
              "pydantic")

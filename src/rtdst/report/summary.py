@@ -31,11 +31,11 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from rtdst import __version__
 from rtdst.report.paper_values import PAPER_UNITS, SOURCE
 from rtdst.report.runs import CaseRun
 from rtdst.results import RESPONSES, building_names, compare, criteria_block, peaks, write_text
 from rtdst.results.criteria import STRUCTURE_CRITERIA
+from rtdst.version import __version__
 
 NAN = float("nan")
 

@@ -21,7 +21,6 @@ import numpy as np
 import scipy.io
 import xarray as xr
 
-from rtdst import __version__
 from rtdst.results.files import (
     COMPLETE_ATTR,
     IncompleteResult,
@@ -30,6 +29,7 @@ from rtdst.results.files import (
     write_text,
 )
 from rtdst.results.history import SimulationResult
+from rtdst.version import __version__
 
 _BUILDING_VARIABLES = {
     "displacement": ("m", "floor displacement relative to the moving base"),

@@ -451,8 +451,8 @@ class LabServer:
         return summary
 
     def _write_record(self, s: _Session) -> None:
-        from rtdst import __version__
         from rtdst.results import save
+        from rtdst.version import __version__
 
         o, sm, n = self.opt, s.summary, self.map.n_floors
         rows = s.rec.array()

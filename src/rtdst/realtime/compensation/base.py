@@ -25,6 +25,8 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
+from rtdst.config.registry import COMPENSATION_METHODS, check_listed
+
 if TYPE_CHECKING:
     from rtdst.config.schema import Compensation
     from rtdst.motion import Excitation
@@ -89,6 +91,8 @@ _REGISTRY: dict[str, type[Compensator]] = {}
 
 def register(name: str) -> Callable[[type[Compensator]], type[Compensator]]:
     """Class decorator: make a :class:`Compensator` available as ``method = name``."""
+
+    check_listed("compensation method", name, COMPENSATION_METHODS)
 
     def decorate(cls: type[Compensator]) -> type[Compensator]:
         if name in _REGISTRY and _REGISTRY[name] is not cls:
