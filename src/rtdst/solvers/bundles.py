@@ -116,6 +116,17 @@ class SoilState(NamedTuple):
     a: np.ndarray
 
 
+class DenseScratch(NamedTuple):
+    """Work vectors of the dense monolithic step (kernels module): ``xs`` the stacked
+    right-hand-side history ``[W_s; Z_s; W_b − ü_g; −g]``, ``y`` the soil's predictor,
+    ``soil_rhs`` ``M_b B W_s`` and ``ug_eff`` the platforms' effective ground acceleration."""
+
+    xs: np.ndarray
+    y: np.ndarray
+    soil_rhs: np.ndarray
+    ug_eff: np.ndarray
+
+
 class Records(NamedTuple):
     """Histories the monolithic kernel writes (rows = steps): floor displacement, absolute
     acceleration, drift, shear, platform readout; soil ``us``/``vs`` and building velocities

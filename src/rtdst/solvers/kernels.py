@@ -26,7 +26,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from rtdst.solvers.bundles import BuildingArrays, BuildingState, CondensedSoil, Records, SoilState
+from rtdst.solvers.bundles import (
+    BuildingArrays,
+    BuildingState,
+    CondensedSoil,
+    DenseScratch,
+    Records,
+    SoilState,
+)
 from rtdst.solvers.newmark import AF, MA0, corrector, damping_history, mass_history
 from rtdst.status import NOT_CONVERGED, NOT_FINITE, OK
 from rtdst.substructures.hysteresis import bilinear_storeys, floor_forces
@@ -210,9 +217,8 @@ def _gemv_t(at: np.ndarray, x: np.ndarray, out: np.ndarray, accumulate: bool) ->
 @njit(cache=True, nogil=True)
 def run_reduced(n0: int, n1: int, coef: np.ndarray, tol: float, max_iter: int,
                 ug_all: np.ndarray, g_all: np.ndarray, soil: CondensedSoil, b: BuildingArrays,
-                slin: np.ndarray, ss: SoilState, st: BuildingState, xs: np.ndarray,
-                y: np.ndarray, soil_rhs: np.ndarray, ug_eff: np.ndarray, stats: np.ndarray,
-                out: Records) -> None:
+                slin: np.ndarray, ss: SoilState, st: BuildingState, scratch: DenseScratch,
+                stats: np.ndarray, out: Records) -> None:
     """Steps ``n0 → n1`` of the dense (reduced or rigid-base) simulation; records ``n0+1..n1``.
 
     ``soil.pt`` stacks ``[(A_ss⁻¹M_s')ᵀ; (A_ss⁻¹C_s)ᵀ; (A_ss⁻¹BᵀM)ᵀ; (A_ss⁻¹ load)ᵀ]`` so that
@@ -222,6 +228,7 @@ def run_reduced(n0: int, n1: int, coef: np.ndarray, tol: float, max_iter: int,
     iterations, max iterations, status, failed step]; ``out.us/vs/vb`` only when they have rows.
     """
     us, vs, as_ = ss
+    xs, y, soil_rhs, ug_eff = scratch
     ub, vb, ab = st.u, st.v, st.a
     pt, gt, mbb, bb, tread, kt = soil
     work = st.work
@@ -255,10 +262,10 @@ def run_reduced(n0: int, n1: int, coef: np.ndarray, tol: float, max_iter: int,
             stats[2] = status
             stats[3] = n + 1
             return
-        scratch = work[8]  # the Newton correction row is free after convergence
+        minus_ub = work[8]  # the Newton correction row is free after convergence
         for i in range(nb):
-            scratch[i] = -ub[i]
-        _gemv_t(gt, scratch, y, True)  # q_D = y − G q_b
+            minus_ub[i] = -ub[i]
+        _gemv_t(gt, minus_ub, y, True)  # q_D = y − G q_b
         for i in range(ns):
             vs[i], as_[i] = corrector(y[i], us[i], vs[i], as_[i], coef)
             us[i] = y[i]

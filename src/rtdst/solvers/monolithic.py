@@ -32,6 +32,7 @@ from rtdst.solvers.bundles import (
     BuildingArrays,
     BuildingState,
     CondensedSoil,
+    DenseScratch,
     Records,
     SoilState,
     building_state,
@@ -189,8 +190,8 @@ def _run_dense(model: SystemModel, bld: BuildingArrays, b: np.ndarray, ug: np.nd
                          np.ascontiguousarray(_readout(model, ns)), np.ascontiguousarray(kt))
     ss, st = _initial_state(ms, load, b, bld, ug[0], g[0])
     out.a[0] = ug[0, bld.plat] + st.a + b @ ss.a
-    scratch = (np.zeros(pt.shape[0]), np.zeros(ns), np.zeros(bld.nb),
-               np.zeros(len(model.platform_names)))
+    scratch = DenseScratch(np.zeros(pt.shape[0]), np.zeros(ns), np.zeros(bld.nb),
+                           np.zeros(len(model.platform_names)))
     stats = np.zeros(4, dtype=np.int64)
     an = model.config.analysis
     edges = np.linspace(0, nt - 1, min(_CHUNKS, max(nt - 1, 1)) + 1).astype(int)
@@ -199,7 +200,7 @@ def _run_dense(model: SystemModel, bld: BuildingArrays, b: np.ndarray, ug: np.nd
         if progress is not None:
             progress(f"monolithic {order}: step {n0} of {nt - 1}", n0 / max(nt - 1, 1))
         kernels.run_reduced(int(n0), int(n1), coef, an.newton_tolerance,
-                            an.max_newton_iterations, ug, g, cond, bld, slin, ss, st, *scratch,
+                            an.max_newton_iterations, ug, g, cond, bld, slin, ss, st, scratch,
                             stats, out)
         if stats[2] != status.OK:
             break
