@@ -180,14 +180,19 @@ def _measured_roots(omega_dt: float, **analysis) -> np.ndarray:
 @pytest.mark.parametrize("rho_inf", [0.0, 0.5, 0.8, 1.0])
 def test_generalized_alpha_dissipation_against_closed_form(rho_inf: float):
     """Numerical dissipation: the spectral radius of Chung & Hulbert's amplification matrix
-    tends to ρ∞ as ω dt → ∞ (their Eq. 25, to 1e-7 at ω dt = 1e12), and the solver's own
-    amplification (roots fitted to its free response) matches the closed-form matrix's
-    spectral radius at ω dt = 0.3, 3 and 300 to 1e-9 (measured: 1e-13); low frequencies are
-    barely damped (ρ > 0.999 at ω dt = 0.3 for ρ∞ ≥ 0.5)."""
+    tends to ρ∞ as ω dt → ∞ (their Eq. 25: a triple root −ρ∞, to 1e-9 at ω dt = 1e12), and
+    the solver's own amplification (roots fitted to its free response) matches the
+    closed-form matrix's spectral radius at ω dt = 0.3, 3 and 300 to 1e-9 (measured: 1e-13);
+    low frequencies are barely damped (ρ > 0.999 at ω dt = 0.3 for ρ∞ ≥ 0.5)."""
     from rtdst.solvers.newmark import generalized_alpha, linear_step_map
 
-    radius = np.abs(np.linalg.eigvals(_ch_amplification(1e12, rho_inf))).max()
-    assert radius == pytest.approx(rho_inf, abs=1e-7)  # the triple root splits as Ω^(-2/3)
+    # at ω dt → ∞ the amplification's characteristic polynomial tends to (λ + ρ∞)³; its
+    # coefficients (trace, principal minors, determinant) are well conditioned where the
+    # eigenvalues of the nearly defective matrix are not (their error grows as eps^(1/3))
+    a = _ch_amplification(1e12, rho_inf)
+    minors = sum(np.linalg.det(a[np.ix_(ij, ij)]) for ij in ([0, 1], [0, 2], [1, 2]))
+    coefficients = [np.trace(a), minors, np.linalg.det(a)]
+    assert coefficients == pytest.approx([-3 * rho_inf, 3 * rho_inf**2, -rho_inf**3], abs=1e-9)
     for omega_dt in (0.3, 3.0, 300.0):
         expect = np.abs(np.linalg.eigvals(_ch_amplification(omega_dt, rho_inf))).max()
         got = np.abs(_measured_roots(omega_dt, **GEN_ALPHA, rho_inf=rho_inf)).max()
