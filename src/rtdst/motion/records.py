@@ -12,8 +12,11 @@ by format (:func:`load_record`):
   line ``dt = 0.01``.
 
 In text files, lines starting with ``#`` or ``%`` are comments and leading lines that do not
-start with a number are a header. Every reading error is a :class:`RecordError` whose text
-names the file and, where it applies, the line.
+start with a number are a header. Files as spreadsheets and editors save them read too
+(design §9.7): UTF-8 with a BOM, UTF-16, CRLF ends, tab or semicolon separators, quoted
+cells, empty cells at the end, and decimal commas (``0,012``: recognised when the data have
+no decimal point and the commas cannot be column separators). Every reading error is a
+:class:`RecordError` whose text names the file and, where it applies, the line.
 """
 
 from __future__ import annotations
@@ -21,19 +24,27 @@ from __future__ import annotations
 import re
 from collections.abc import Callable
 from importlib import resources
+from itertools import pairwise
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
 from rtdst.motion.record import Record, RecordError
+from rtdst.textfile import NotText, decode
 from rtdst.units import GAL, G
 
 _UNITS = {"g": G, "m/s2": 1.0, "m/s^2": 1.0, "m/s²": 1.0, "cm/s2": GAL, "gal": GAL}
 _SEPARATORS = re.compile(r"[,;\s]+")
+_NO_COMMA_SEPARATORS = re.compile(r"[;\s]+")
+_QUOTES = "\"'"
 _DT_HEADER = re.compile(r"^\s*[#%]?\s*dt\s*[=:]\s*(\S+?)\s*(s|sec)?\s*$", re.IGNORECASE)
 _AT2_HEADER = re.compile(r"NPTS\s*=\s*(\d+)\s*,?\s*DT\s*=\s*([-+0-9.eE]+)", re.IGNORECASE)
 _AT2_OLD_HEADER = re.compile(r"^\s*(\d+)\s+([-+0-9.eE]+)\s+NPTS", re.IGNORECASE)
+_AT2_DT_FIRST = re.compile(r"DT\s*=\s*([-+0-9.eE]+)\s*(?:SEC|S)?\s*,?\s*NPTS\s*=\s*(\d+)",
+                           re.IGNORECASE)
+_AT2_G = re.compile(r"(^|[^A-Z/])G([^A-Z/]|$)")
+_AT2_HEADER_LINES = 10  # where the NPTS/DT line is looked for
 
 
 class _Builtin(NamedTuple):
@@ -118,19 +129,18 @@ def _read_lines(path: Path) -> list[str]:
         raw = path.read_bytes()
     except OSError as error:
         raise RecordError(f"{path}: cannot be read: {error.strerror}") from None
-    if b"\0" in raw:
-        raise RecordError(f"{path}: is not a text file (binary content)")
     try:
-        return raw.decode("utf-8").splitlines()
-    except UnicodeDecodeError:
-        return raw.decode("latin-1").splitlines()
+        return decode(raw).splitlines()
+    except NotText as error:
+        raise RecordError(f"{path}: {error}") from None
 
 
 def _number(token: str, path: Path, line: int) -> float:
     try:
         value = float(token)
     except ValueError:
-        raise RecordError(f"{path}: line {line}: {token!r} is not a number") from None
+        hint = " (a decimal comma? write 0.5, not 0,5)" if "," in token else ""
+        raise RecordError(f"{path}: line {line}: {token!r} is not a number{hint}") from None
     if not np.isfinite(value):
         raise RecordError(f"{path}: line {line}: {token!r} is not a finite number")
     return value
@@ -144,28 +154,61 @@ def _is_number(token: str) -> bool:
     return True
 
 
-def _table(
-    path: Path, lines: list[str]
-) -> tuple[list[tuple[int, str]], list[int], list[list[str]]]:
+class _Table(NamedTuple):
+    """Text split into header lines and data rows, each with its 1-based line number."""
+
+    header: list[tuple[int, str]]
+    numbers: list[int]
+    rows: list[list[str]]
+    decimal_comma: bool
+
+
+def _tokens(text: str, separators: re.Pattern[str] = _SEPARATORS) -> list[str]:
+    """The cells of a line, quotes stripped, empty cells (``0.1;0.2;``) dropped."""
+    return [t for t in (c.strip().strip(_QUOTES) for c in separators.split(text)) if t]
+
+
+def _decimal_comma(data: list[str]) -> bool:
+    """Whether the commas of these data lines are decimal commas: the data have no decimal
+    point, and a semicolon, tab or blank separates the values, or (commas only, one a line)
+    read as separators the first column would not increase — a time column would."""
+    if not data or "." in "".join(data) or not any("," in line for line in data):
+        return False
+    if any(_NO_COMMA_SEPARATORS.search(line) for line in data):
+        return True
+    if any(line.count(",") != 1 for line in data):
+        return False
+    first = [line.split(",")[0] for line in data]
+    if not all(_is_number(t) for t in first):
+        return False
+    return not all(float(b) > float(a) for a, b in pairwise(first))
+
+
+def _table(path: Path, lines: list[str]) -> _Table:
     """Split text into header lines and data rows, each with its 1-based line number."""
     header: list[tuple[int, str]] = []
-    numbers: list[int] = []
-    rows: list[list[str]] = []
+    candidates: list[tuple[int, str]] = []
     for i, text in enumerate(lines, start=1):
         stripped = text.strip()
-        if not stripped or stripped[0] in "#%":
-            if not rows and stripped:
+        if not stripped or stripped[0] in "#%" or not _tokens(stripped):
+            if not candidates and stripped:
                 header.append((i, stripped))
             continue
-        tokens = [t for t in _SEPARATORS.split(stripped) if t]
-        if not rows and not _is_number(tokens[0]):
+        if not candidates and not _is_number(_tokens(stripped)[0]):
             header.append((i, stripped))
             continue
-        numbers.append(i)
-        rows.append(tokens)
+        candidates.append((i, stripped))
+    comma = _decimal_comma([text for _, text in candidates])
+    numbers = [i for i, _ in candidates]
+    rows = [_tokens(text.replace(",", "."), _NO_COMMA_SEPARATORS) if comma else _tokens(text)
+            for _, text in candidates]
     if not rows:
         raise RecordError(f"{path}: contains no acceleration values")
-    return header, numbers, rows
+    return _Table(header, numbers, rows, comma)
+
+
+def _format_note(table: _Table) -> str:
+    return "; decimal commas read as decimal points" if table.decimal_comma else ""
 
 
 def _columns(path: Path, numbers: list[int], rows: list[list[str]], ncols: int) -> np.ndarray:
@@ -182,12 +225,15 @@ def _uniform_step(path: Path, numbers: list[int], time: np.ndarray, tolerance: f
     """The step of uniformly spaced ``time``; error naming the first line off the grid."""
     if time.size < 2:
         raise RecordError(f"{path}: needs at least two samples to infer the time step")
+    steps = np.diff(time)
+    if np.any(steps <= 0):
+        k = int(np.argmax(steps <= 0))
+        raise RecordError(f"{path}: line {numbers[k + 1]}: time does not increase "
+                          f"({time[k + 1]:g} s after {time[k]:g} s on line {numbers[k]}); "
+                          "the first column of a two-column record is the time")
     dt = (time[-1] - time[0]) / (time.size - 1)
-    if not dt > 0:
-        raise RecordError(f"{path}: line {numbers[-1]}: time does not increase")
     expected = time[0] + np.arange(time.size) * dt
     if np.any(np.abs(time - expected) > tolerance * dt):
-        steps = np.diff(time)
         typical = float(np.median(steps))
         k = int(np.argmax(np.abs(steps - typical)))
         raise RecordError(f"{path}: line {numbers[k + 1]}: uneven time step: {steps[k]:.6g} s "
@@ -203,29 +249,42 @@ def read_at2(path: str | Path) -> Record:
     if len(lines) < 4:
         raise RecordError(f"{path}: not a PEER NGA AT2 file (needs 4 header lines, "
                           f"has {len(lines)} lines)")
-    if "G" not in lines[2].upper().split():
-        raise RecordError(f"{path}: line 3: AT2 values must be in units of g, "
-                          f"header says {lines[2].strip()!r}")
-    match = _AT2_HEADER.search(lines[3]) or _AT2_OLD_HEADER.search(lines[3])
-    if match is None:
+    found = _at2_count_and_step(lines)
+    if found is None:
         raise RecordError(f"{path}: line 4: expected 'NPTS= …, DT= …' (PEER NGA AT2 header), "
                           f"found {lines[3].strip()!r}")
-    npts = int(match.group(1))
-    dt = _number(match.group(2), path, 4)
+    head, npts, dt_text = found
+    for i in range(head):
+        if "UNIT" in lines[i].upper() and not _AT2_G.search(lines[i].upper()):
+            raise RecordError(f"{path}: line {i + 1}: AT2 values must be in units of g, "
+                              f"header says {lines[i].strip()!r}")
+    dt = _number(dt_text, path, head + 1)
     if not dt > 0:
-        raise RecordError(f"{path}: line 4: DT must be positive, found {dt:g}")
+        raise RecordError(f"{path}: line {head + 1}: DT must be positive, found {dt:g}")
     values = [_number(token, path, i)
-              for i, text in enumerate(lines[4:], start=5) for token in text.split()]
+              for i, text in enumerate(lines[head + 1:], start=head + 2)
+              for token in _tokens(text, _NO_COMMA_SEPARATORS)]
     if not values:
         raise RecordError(f"{path}: contains no acceleration values")
     if len(values) != npts:
-        raise RecordError(f"{path}: line 4 announces NPTS={npts} but the file has "
+        raise RecordError(f"{path}: line {head + 1} announces NPTS={npts} but the file has "
                           f"{len(values)} values")
     return Record(
         path.stem, dt, np.asarray(values) * G,
         source=f"{path} (PEER NGA AT2: {lines[1].strip()})",
         units_note=_units_note("g"),
     )
+
+
+def _at2_count_and_step(lines: list[str]) -> tuple[int, int, str] | None:
+    """The index of the AT2 header's ``NPTS``/``DT`` line (normally the 4th; in either order,
+    old or new format) and the two values, or ``None``."""
+    for i, text in enumerate(lines[:_AT2_HEADER_LINES]):
+        if match := _AT2_HEADER.search(text) or _AT2_OLD_HEADER.search(text):
+            return i, int(match.group(1)), match.group(2)
+        if match := _AT2_DT_FIRST.search(text):
+            return i, int(match.group(2)), match.group(1)
+    return None
 
 
 def read_two_column(path: str | Path, units: str = "g", tolerance: float = 1e-2) -> Record:
@@ -236,10 +295,10 @@ def read_two_column(path: str | Path, units: str = "g", tolerance: float = 1e-2)
     """
     path = Path(path)
     factor = _unit_factor(units, path)
-    _, numbers, rows = _table(path, _read_lines(path))
-    values = _columns(path, numbers, rows, 2)
-    dt = _uniform_step(path, numbers, values[:, 0], tolerance)
-    source = f"{path} (two-column text)"
+    table = _table(path, _read_lines(path))
+    values = _columns(path, table.numbers, table.rows, 2)
+    dt = _uniform_step(path, table.numbers, values[:, 0], tolerance)
+    source = f"{path} (two-column text{_format_note(table)})"
     if values[0, 0] != 0.0:
         source += f"; its time origin {values[0, 0]:g} s moved to 0"
     return Record(path.stem, dt, values[:, 1] * factor, source=source,
@@ -250,12 +309,13 @@ def read_one_column(path: str | Path, dt: float | None = None, units: str = "g")
     """Read one acceleration per line; the step is ``dt`` or a header line ``dt = 0.01``."""
     path = Path(path)
     factor = _unit_factor(units, path)
-    header, numbers, rows = _table(path, _read_lines(path))
+    header, numbers, rows, comma = _table(path, _read_lines(path))
     header_dt = None
     for line, text in header:
         match = _DT_HEADER.match(text)
         if match:
-            header_dt = _number(match.group(1), path, line)
+            token = match.group(1)
+            header_dt = _number(token.replace(",", ".") if comma else token, path, line)
     if dt is None:
         dt = header_dt
     elif header_dt is not None and not np.isclose(dt, header_dt, rtol=1e-9):
@@ -269,12 +329,14 @@ def read_one_column(path: str | Path, dt: float | None = None, units: str = "g")
     values = _columns(path, numbers, rows, 1)[:, 0]
     if values.size < 2:
         raise RecordError(f"{path}: needs at least two samples")
-    return Record(path.stem, float(dt), values * factor, source=f"{path} (one-column text)",
-                  units_note=_units_note(units))
+    note = _format_note(_Table(header, numbers, rows, comma))
+    return Record(path.stem, float(dt), values * factor,
+                  source=f"{path} (one-column text{note})", units_note=_units_note(units))
 
 
 def _is_at2(path: Path, lines: list[str]) -> bool:
-    return path.suffix.lower() == ".at2" or (len(lines) >= 4 and "NPTS" in lines[3].upper())
+    return path.suffix.lower() == ".at2" or any(
+        "NPTS" in text.upper() for text in lines[:_AT2_HEADER_LINES])
 
 
 def load_record(name_or_path: str | Path, base_dir: str | Path | None = None,
@@ -298,7 +360,7 @@ def load_record(name_or_path: str | Path, base_dir: str | Path | None = None,
         if units.strip().lower() != "g":
             raise RecordError(f"{path}: PEER AT2 files are in g; units={units!r} does not apply")
         return read_at2(path)
-    _, numbers, rows = _table(path, lines)
+    _, numbers, rows, _ = _table(path, lines)
     ncols = len(rows[0])
     if ncols == 1:
         return read_one_column(path, dt=dt, units=units)
