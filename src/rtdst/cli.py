@@ -32,6 +32,7 @@ from rtdst.cli_common import (
     input_files,
     parse_sets,
     state,
+    warn,
 )
 from rtdst.config import ConfigError, SystemConfig, load_config, paper_config, paper_template
 from rtdst.config import with_overrides as _with_overrides
@@ -135,7 +136,7 @@ def _record_inputs(cfg: SystemConfig, config: Path | None) -> list[Path]:
 
 def _warn(warnings: list[str]) -> None:
     for text in warnings:
-        err.print(f"[bold yellow]warning:[/] {text}", highlight=False, soft_wrap=True)
+        warn(text)
 
 
 def _check_outputs(outputs: dict[str, Path | None], inputs: list[Path], force: bool) -> None:
@@ -187,6 +188,7 @@ def modes(
     """Soil modes kept by the reduction: frequency, x-participation, cumulative."""
     from rtdst.branch.cache import cached_reduction
     from rtdst.branch.summary import reduction_summary, summary_table
+    from rtdst.config.plausible import plausibility_warnings
     from rtdst.config.sizes import check_soil_size
     from rtdst.results import write_text
 
@@ -195,6 +197,7 @@ def modes(
     if cfg.soil.kind == "rigid":
         fail("soil.kind is 'rigid': there is no soil to reduce")
     check_soil_size(cfg)
+    _warn(plausibility_warnings(cfg))
     with _progress() as progress:
         reduced = cached_reduction(cfg, progress)
     rows = reduced.mode_table()
@@ -449,9 +452,26 @@ def compare_command(
         console.print(f"wrote {summary}")
 
 
+def _campaign_warnings(campaign) -> None:
+    """Each implausible value of the cases once, with the cases it is in."""
+    from rtdst.config.plausible import plausibility_warnings
+
+    where: dict[str, list[str]] = {}
+    for case in campaign.cases:
+        for text in plausibility_warnings(case.config, case.test):
+            where.setdefault(text, []).append(case.id)
+    for text, ids in where.items():
+        shown = ", ".join(ids[:3]) + (f" and {len(ids) - 3} more" if len(ids) > 3 else "")
+        warn(f"{text} (case{'s' if len(ids) > 1 else ''} {shown})")
+
+
 def _run_campaign_with_progress(campaign, out: Path, scheduler: str | None,
                                 workers: int | None):
     from rtdst.campaign import run_campaign
+
+    if scheduler is not None and workers is not None:
+        warn(f"--workers {workers} is not used with --scheduler (the cluster has its own)")
+    _campaign_warnings(campaign)
 
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn(
             "{task.completed:.0f}/{task.total:.0f}"), TimeElapsedColumn(), console=err) as bar:

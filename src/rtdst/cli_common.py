@@ -6,13 +6,18 @@ A command function decorated with :func:`guarded` never shows a Python traceback
 user's mistake: the error is one line on stderr and the exit code says what kind it was;
 ``rtdst --debug …`` prints the traceback as well. SIGTERM and SIGHUP stop a command like
 Ctrl-C (:func:`rtdst.interrupts.stop_signals`).
+
+A warning, the command's own or a Python warning raised on the way, is one ``warning:`` line,
+each text once (:func:`warn`, :func:`console_warnings`).
 """
 
 from __future__ import annotations
 
 import functools
 import tomllib
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any, NoReturn, TypeVar
 
@@ -45,6 +50,42 @@ def fail(message: str, code: int = exitcodes.BAD_INPUT) -> NoReturn:
     """One error line on stderr, then exit with ``code``."""
     err.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
+
+
+_shown: set[str] = set()
+"""The warnings shown by the command running (each text once)."""
+
+
+def warn(text: str) -> None:
+    """One warning line on stderr; a text already shown by this command is not repeated."""
+    if text in _shown:
+        return
+    _shown.add(text)
+    err.print(f"[bold yellow]warning:[/] {escape(text)}", highlight=False, soft_wrap=True)
+
+
+@contextmanager
+def console_warnings() -> Iterator[None]:
+    """Python warnings raised inside shown by :func:`warn`: once, as a clean line, without
+    the source path and line Python would print."""
+
+    def show(message: Warning | str, category: type[Warning], *_: Any, **__: Any) -> None:
+        prefix = "" if issubclass(category, UserWarning) else f"{category.__name__}: "
+        warn(f"{prefix}{message}")
+
+    _shown.clear()
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        yield
+
+
+def _showing_warnings(command: F) -> F:
+    @functools.wraps(command)
+    def run(*args: Any, **kwargs: Any) -> Any:
+        with console_warnings():
+            return command(*args, **kwargs)
+
+    return run  # type: ignore[return-value]
 
 
 def parse_sets(sets: list[str] | None) -> dict[str, Any]:
@@ -103,7 +144,9 @@ def exit_code_of(error: BaseException) -> tuple[int, str]:
 
 
 def guarded(command: F) -> F:
-    """Run a command with stop signals handled and errors as one line + exit code."""
+    """Run a command with stop signals handled, errors as one line + exit code and
+    warnings as one line each (:func:`console_warnings`)."""
+    command = _showing_warnings(command)
 
     @functools.wraps(command)
     def run(*args: Any, **kwargs: Any) -> Any:

@@ -60,6 +60,11 @@ SIMULATION_FILE = "simulation.nc"
 TEST_FILE = "test.nc"
 RIGID_FILE = "rigid.nc"
 
+WORKER_BYTES = 0.5e9
+"""Memory of one local worker process running a case (bytes): 0.24 GB resident with rtdst,
+numpy, numba and dask.distributed imported (measured), plus a case's model, histories and
+compiled kernels."""
+
 SCHEDULER_TIMEOUT = "10s"
 """How long to try to reach a ``--scheduler`` before giving up."""
 
@@ -166,6 +171,32 @@ def _execute(case: Case, directory: Path, record: dict[str, Any]) -> None:
             raise RuntimeError(f"the test stopped early: {test.attrs.get('stopped_because')}")
 
 
+def usable_cores() -> int:
+    """CPU cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def check_workers(workers: int, processes: bool = True, cores: int | None = None,
+                  available: int | None = None) -> None:
+    """Refuse more local workers than the machine has cores (worker processes) or memory
+    for, with a :class:`~rtdst.config.sizes.SizeError` saying how many fit."""
+    from rtdst.config.sizes import SizeError, available_bytes
+
+    cores = usable_cores() if cores is None else cores
+    if processes and workers > cores:
+        raise SizeError(f"--workers {workers}: this machine has {cores} CPU core(s) for "
+                        f"rtdst; use --workers {cores} or fewer (or --scheduler for a cluster)")
+    free = available_bytes() if available is None else available
+    fit = int(0.8 * free // WORKER_BYTES)
+    if workers > max(1, fit):
+        raise SizeError(f"--workers {workers}: {workers} workers need about "
+                        f"{workers * WORKER_BYTES / 1e9:.3g} GB but {free / 1e9:.3g} GB of "
+                        f"memory are available; use --workers {max(1, fit)} or fewer")
+
+
 def run_campaign(campaign: Campaign, out_dir: str | Path, *, scheduler: str | None = None,
                  workers: int | None = None, progress: Progress = None,
                  processes: bool = True) -> CampaignResult:
@@ -174,9 +205,13 @@ def run_campaign(campaign: Campaign, out_dir: str | Path, *, scheduler: str | No
     Without ``scheduler`` a local cluster of ``workers`` (default 2) single-threaded worker
     processes is started (``processes=False``: threads in this process, for tests); with it,
     the cases go to that dask scheduler (e.g. ``"tcp://host:8786"``) and ``workers`` is not
-    used. The soil reductions the cases need are computed here first, once per distinct soil,
-    into the shared cache. A failing case is recorded and does not stop the others.
+    used. ``workers`` beyond the machine's cores or memory is refused before anything runs
+    (:func:`check_workers`). The soil reductions the cases need are computed here first, once
+    per distinct soil, into the shared cache. A failing case is recorded and does not stop
+    the others.
     """
+    if scheduler is None and workers is not None:
+        check_workers(workers, processes)
     start = time.perf_counter()
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 from collections.abc import Iterable
 from pathlib import Path
@@ -10,6 +11,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from rtdst.config.schema import SystemConfig
+from rtdst.textfile import NotText, decode
 
 _TOLERANCE = 1e-6
 
@@ -160,8 +162,10 @@ def _record_problems(cfg: SystemConfig, base_dir: Path | None) -> Problems:
 
 def system_problems(cfg: SystemConfig, base_dir: Path | None = None) -> Problems:
     """Cross-field checks of a system; every problem found, as ``(field, reason)``."""
+    from rtdst.config.plausible import plausibility_problems
+
     return [*_layer_problems(cfg), *_platform_problems(cfg), *_building_problems(cfg),
-            *_record_problems(cfg, base_dir)]
+            *_record_problems(cfg, base_dir), *plausibility_problems(cfg)]
 
 
 def validate(data: dict[str, Any], source: str = "configuration",
@@ -177,29 +181,46 @@ def validate(data: dict[str, Any], source: str = "configuration",
     return cfg
 
 
-def parse_toml(text: str, source: str) -> dict[str, Any]:
+_YAML_LINE = re.compile(r"^\s*[A-Za-z_][\w.-]*:(\s|$)", re.MULTILINE)
+
+
+def _not_toml_hint(text: str) -> str:
+    """What a file that is not TOML looks like instead (JSON, YAML), if anything."""
+    if text.lstrip().startswith(("{", "[{")):
+        return " — it looks like JSON; write TOML (key = value, [sections])"
+    if _YAML_LINE.search(text) and "=" not in text:
+        return " — it looks like YAML; write TOML (key = value, [sections])"
+    return ""
+
+
+def parse_toml(text: str, source: str, empty: str = "") -> dict[str, Any]:
     """TOML text as a dict, or a :class:`ConfigError` naming ``source`` (configuration and
-    campaign files alike)."""
+    campaign files alike); an empty file is refused, ``empty`` saying what to do."""
+    if not text.strip():
+        raise ConfigError([("(file)", f"is empty{empty}")], source)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
-        raise ConfigError([("(file)", f"is not valid TOML: {error}")], source) from None
+        raise ConfigError([("(file)", f"is not valid TOML: {error}{_not_toml_hint(text)}")],
+                          source) from None
 
 
 def loads_config(text: str, source: str = "configuration",
                  base_dir: Path | None = None) -> SystemConfig:
     """Parse and validate TOML text."""
-    return validate(parse_toml(text, source), source, base_dir)
+    return validate(parse_toml(text, source, "; `rtdst init paper.toml` writes the paper's "
+                               "system to start from"), source, base_dir)
 
 
 def read_text(path: Path) -> str:
-    """A configuration file's text, or a :class:`ConfigError` saying why it cannot be read."""
+    """A configuration file's text (UTF-8, with or without a BOM, or UTF-16, as editors save
+    it), or a :class:`ConfigError` saying why it cannot be read."""
     try:
-        return path.read_text(encoding="utf-8")
+        return decode(path.read_bytes(), latin1=False)
     except OSError as error:
         raise ConfigError([("(file)", f"cannot be read: {error.strerror}")], str(path)) from None
-    except UnicodeDecodeError:
-        raise ConfigError([("(file)", "is not UTF-8 text")], str(path)) from None
+    except NotText as error:
+        raise ConfigError([("(file)", str(error))], str(path)) from None
 
 
 def load_config(path: str | Path) -> SystemConfig:

@@ -13,8 +13,11 @@
 - :func:`available_bytes` — the machine's available memory (psutil, else /proc/meminfo).
 
 :func:`check_run_size` refuses a run whose estimate exceeds what is available with a
-:class:`SizeError` saying what to change, and :func:`record_warnings` flags a record whose
-time step is implausible for a ground motion (a two-column file with its time in ms).
+:class:`SizeError` saying what to change, and returns the warnings of the run: the
+configuration's implausible values (:mod:`rtdst.config.plausible`), a record whose time step
+is implausible for a ground motion (:func:`record_warnings`: a two-column file with its time
+in ms), a duration past the record's end and an analysis step coarser than the record's
+(:func:`record_fit_warnings`).
 """
 
 from __future__ import annotations
@@ -139,6 +142,22 @@ def record_warnings(name: str, dt: float, duration: float) -> list[str]:
             f"ground motion (usually {1e3 * lo:g}–{1e3 * hi:g} ms){hint}"]
 
 
+def record_fit_warnings(cfg: SystemConfig, name: str, dt: float, duration: float) -> list[str]:
+    """Warnings about how the run uses the record: past its end, or coarser than its step."""
+    gm, rate = cfg.ground_motion, cfg.analysis.rate_hz
+    out = []
+    span, step = duration * gm.time_scale, dt * gm.time_scale
+    if gm.duration is not None and gm.duration > span + step:
+        out.append(f"ground_motion.duration = {gm.duration:g} s runs past the end of record "
+                   f"{name!r} ({span:g} s): its last {gm.duration - span:.3g} s are zeros "
+                   "(free vibration)")
+    if 1.0 / rate > 1.001 * step:
+        out.append(f"the analysis step {1 / rate:.3g} s (analysis.rate_hz = {rate:g}) is coarser "
+                   f"than the record's {step:.3g} s ({name!r}): its content above "
+                   f"{rate / 2:.3g} Hz is lost")
+    return out
+
+
 def check_steps(cfg: SystemConfig, record_duration: float, test: bool,
                 available: int | None = None) -> int:
     """Refuse a run whose histories would not fit in memory; returns the steps."""
@@ -161,6 +180,7 @@ def check_steps(cfg: SystemConfig, record_duration: float, test: bool,
 def check_run_size(cfg: SystemConfig, base_dir: Path | None = None, order: str = "reduced",
                    test: bool = False, available: int | None = None) -> list[str]:
     """Every size check of a run before it starts; returns warnings (to show the user)."""
+    from rtdst.config.plausible import plausibility_warnings
     from rtdst.motion import load_record
 
     free = available_bytes() if available is None else available
@@ -168,4 +188,5 @@ def check_run_size(cfg: SystemConfig, base_dir: Path | None = None, order: str =
     gm = cfg.ground_motion
     rec = load_record(gm.record, base_dir=base_dir, units=gm.units, dt=gm.record_dt)
     check_steps(cfg, rec.duration, test, free)
-    return record_warnings(rec.name, rec.dt, rec.duration)
+    return [*plausibility_warnings(cfg, test), *record_warnings(rec.name, rec.dt, rec.duration),
+            *record_fit_warnings(cfg, rec.name, rec.dt, rec.duration)]

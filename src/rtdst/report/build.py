@@ -145,12 +145,16 @@ def build_report(runs_dir: Path, out_dir: Path, cfg: SystemConfig | None = None)
 
     ``cfg`` is the system described on the page and whose soil modes are drawn; by default
     the configuration of the first case with results. Cases that failed are listed with
-    their error; cases without a test are shown as simulations.
+    their error; cases without a test are shown as simulations. A folder without a case is
+    refused (``FileNotFoundError``), not reported empty.
     """
     runs_dir, out_dir = Path(runs_dir), Path(out_dir)
+    cases = load_runs(runs_dir)
+    if not cases:
+        raise FileNotFoundError(f"{runs_dir}: no case runs in it (a campaign writes one folder "
+                                "per case, each with case.json; run `rtdst campaign` first)")
     out_dir.mkdir(parents=True, exist_ok=True)
     fig_dir = out_dir / "figures"
-    cases = load_runs(runs_dir)
     summaries = [summarise(case) for case in cases]
     origin = "The system as given to the report"
     if cfg is None:
