@@ -139,13 +139,24 @@ def _warn(warnings: list[str]) -> None:
         warn(text)
 
 
-def _check_outputs(outputs: dict[str, Path | None], inputs: list[Path], force: bool) -> None:
+_RUN_SUFFIXES = {"--out": (".nc",), "--summary": (".json",), "--mat": (".mat",)}
+"""What the outputs of ``simulate`` and ``test`` are, by suffix."""
+
+
+def _check_outputs(outputs: dict[str, Path | None], inputs: list[Path], force: bool,
+                   suffixes: dict[str, tuple[str, ...]] | None = None) -> None:
+    """Refuse outputs that cannot be written; warn of a suffix that is not the format's."""
     from rtdst.results import OutputPathError, check_outputs
 
     try:
         check_outputs(outputs, inputs, force)
     except OutputPathError as error:
         fail(str(error))
+    for option, path in outputs.items():
+        usual = (suffixes or {}).get(option)
+        if path is not None and usual and path.suffix.lower() not in usual:
+            warn(f"{option} {path}: written as {usual[0]} (the format of {option}), whatever "
+                 "its name says")
 
 
 @app.command()
@@ -270,7 +281,7 @@ def simulate(
     cfg = _load(config, _option_overrides(record=record, pga=_pga(pga), duration=duration,
                                           rate=_rate(dt)), set_)
     _check_outputs({"--out": out, "--summary": summary, "--mat": mat},
-                   _record_inputs(cfg, config), force)
+                   _record_inputs(cfg, config), force, _RUN_SUFFIXES)
     base_dir = None if config is None else config.parent
     _warn(check_run_size(cfg, base_dir, "full" if full_order else "reduced", test=False))
     with _progress() as progress:
@@ -352,7 +363,7 @@ def run_test_command(
     cfg = _load(config, _option_overrides(record=record, pga=_pga(pga), duration=duration,
                                           rate=rate, lab=lab, coupling=coupling), set_)
     _check_outputs({"--out": out, "--summary": summary, "--mat": mat},
-                   _record_inputs(cfg, config), force)
+                   _record_inputs(cfg, config), force, _RUN_SUFFIXES)
     base_dir = None if config is None else config.parent
     _warn(check_run_size(cfg, base_dir, "reduced", test=True))
     with _progress() as progress:
@@ -468,9 +479,12 @@ def _campaign_warnings(campaign) -> None:
 def _run_campaign_with_progress(campaign, out: Path, scheduler: str | None,
                                 workers: int | None):
     from rtdst.campaign import run_campaign
+    from rtdst.campaign.runner import check_workers
 
     if scheduler is not None and workers is not None:
         warn(f"--workers {workers} is not used with --scheduler (the cluster has its own)")
+    elif workers is not None:
+        check_workers(workers)
     _campaign_warnings(campaign)
 
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn(

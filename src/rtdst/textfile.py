@@ -46,5 +46,5 @@ def decode(raw: bytes, latin1: bool = True) -> str:
         return raw.decode("utf-8")
     except UnicodeDecodeError:
         if not latin1:
-            raise NotText("is not UTF-8 or UTF-16 text") from None
+            raise NotText("is not UTF-8 or UTF-16 text (save it as UTF-8)") from None
         return raw.decode("latin-1")

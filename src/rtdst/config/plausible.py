@@ -123,6 +123,8 @@ def _building_warnings(cfg: SystemConfig) -> list[str]:
 
 
 def _motion_warnings(cfg: SystemConfig, test: bool) -> list[str]:
+    from rtdst.motion.records import known_records
+
     out: list[str] = []
     gm = cfg.ground_motion
     pga = gm.scale_to_pga_g
@@ -130,6 +132,10 @@ def _motion_warnings(cfg: SystemConfig, test: bool) -> list[str]:
         out.append(f"ground_motion.pga_g = {pga:g} g is implausible for a test (strong "
                    f"records peak below {PGA_MAX_G:g} g) — is it in m/s²? ({pga:g} m/s² = "
                    f"{pga / G:.3g} g)")
+    if gm.record_dt is not None and gm.record.strip().lower() in known_records():
+        out.append(f"ground_motion.record_dt = {gm.record_dt:g} s is not used: it is the step "
+                   f"of a one-column record file, and {gm.record!r} is built in (the analysis "
+                   "step is analysis.rate_hz)")
     wave = gm.travelling_wave
     if gm.excitation == "travelling" and wave.velocity < WAVE_SPEED_MIN:
         out.append(f"ground_motion.travelling_wave.velocity = {wave.velocity:g} m/s is "
@@ -143,8 +149,8 @@ def _motion_warnings(cfg: SystemConfig, test: bool) -> list[str]:
     limit = cfg.test.limits.acceleration
     if test and pga is not None and limit < pga * G:
         out.append(f"test.limits.acceleration = {limit:g} m/s² is below the target PGA "
-                   f"{pga:g} g ({pga * G:.3g} m/s²): the test will stop at the limit — is it "
-                   "in g? (SI: m/s²)")
+                   f"{pga:g} g ({pga * G:.3g} m/s²): the table's command will reach the limit "
+                   "and stop the test — is it in g? (SI: m/s²)")
     return out
 
 

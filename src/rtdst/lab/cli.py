@@ -44,7 +44,8 @@ def serve(
                                           " (cfg, building) → Lab)")] = "virtual",
     host: Annotated[str, typer.Option(help="Address to bind (loopback unless told).")]
     = "127.0.0.1",
-    port: Annotated[int, typer.Option(help="Port (0: any free one, printed).")] = 8090,
+    port: Annotated[int, typer.Option(min=0, max=65535,
+                                      help="Port (0: any free one, printed).")] = 8090,
     udp: Annotated[bool, typer.Option("--udp", help="Serve over UDP instead of TCP.")] = False,
     allow: Annotated[list[str] | None, typer.Option(
         help="Client address allowed to connect (repeatable; default: any).")] = None,
@@ -139,7 +140,12 @@ def ping(
     """Handshake and round trips with a zero command: latency table and channel sizes."""
     from rtdst.lab.base import LabError
     from rtdst.lab.network import ping as run_ping
+    from rtdst.lab.network.link import Address
 
+    try:
+        Address.parse(url)
+    except ValueError as error:
+        fail(str(error))
     cfg = _load(config, set_)
     building = _physical(cfg)
     try:

@@ -8,14 +8,27 @@ from typing import Annotated
 
 import typer
 
-from rtdst.cli_common import ForceOpt, SetOpt, console, fail, guarded, input_files, parse_sets
+from rtdst.cli_common import (
+    ForceOpt,
+    SetOpt,
+    console,
+    fail,
+    guarded,
+    input_files,
+    parse_sets,
+    warn,
+)
 
 
-def _pair(text: str, what: str) -> tuple[float, float]:
+def _pair(text: str, what: str, nyquist: float) -> tuple[float, float]:
+    """``low,high`` (Hz), ``0 ≤ low < high ≤ nyquist``."""
     try:
         lo, hi = (float(x) for x in text.split(","))
     except ValueError:
         fail(f"{what} {text!r}: expected two numbers, low,high (Hz)")
+    if not 0.0 <= lo < hi <= nyquist:
+        fail(f"{what} {text!r}: needs 0 ≤ low < high ≤ {nyquist:g} Hz (half of "
+             "analysis.rate_hz)")
     return lo, hi
 
 
@@ -63,19 +76,24 @@ def identify_command(
     overrides = ({"test.lab": "network", "test.network.url": lab} if "://" in lab
                  else {"test.lab": lab})
     cfg = _load(config, {**overrides, **parse_sets(set_)})
+    nyquist = cfg.analysis.rate_hz / 2
+    drive_band, fit_range = _pair(band, "--band", nyquist), _pair(fit_band, "--fit-band", nyquist)
+    if segment > duration / 2:
+        warn(f"--segment {segment:g} s is more than half of --duration {duration:g} s: too few "
+             "segments are averaged for the coherence to mean anything")
     model = build(cfg, "reduced")
     physical = next((b for b in model.buildings if b.role == "physical"), None)
     if physical is None:
         fail("identification needs a building with role = 'physical' (the specimen)")
     dt, limits = model.dt, table_limits(cfg)
-    drive = drive_signal(dt, duration, _pair(band, "--band"), rms, seed)
+    drive = drive_signal(dt, duration, drive_band, rms, seed)
     check_drive(drive, dt, limits)
     the_lab = lab_from_config(cfg, physical, None if config is None else config.parent)
     console.print(f"driving the {lab} table for {duration:g} s (RMS {rms:g} m/s², band "
                   f"{band} Hz) …")
     achieved = run_drive(the_lab, drive, dt, physical.n, limits, physical.name)
     fr = frequency_response(drive, achieved, dt, segment)
-    fit = identify_model(fr, _pair(fit_band, "--fit-band"), pairs=pairs, highpass=highpass)
+    fit = identify_model(fr, fit_range, pairs=pairs, highpass=highpass)
     fit.source = (f"rtdst identify --lab {lab}: {duration:g} s of band-limited noise "
                   f"({band} Hz, RMS {rms:g} m/s², seed {seed}), H1 over {segment:g} s "
                   f"segments, fitted over {fit.band[0]:.3g}–{fit.band[1]:.3g} Hz")
