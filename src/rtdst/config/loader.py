@@ -37,6 +37,14 @@ def _field_name(loc: tuple[Any, ...]) -> str:
     return name or "(top level)"
 
 
+def _percent_for_ratio(item: Any) -> bool:
+    """A ratio (below 1) given as a percentage (1–100)."""
+    bound = (item.get("ctx") or {}).get("lt", (item.get("ctx") or {}).get("le"))
+    value = item.get("input")
+    return (item["type"] in ("less_than", "less_than_equal") and bound == 1.0
+            and isinstance(value, int | float) and 1.0 <= value <= 100.0)
+
+
 def pydantic_problems(error: ValidationError) -> list[tuple[str, str]]:
     """pydantic's errors as ``(field, reason)`` pairs in this project's wording; the branches
     of a union (``pga_g``: a number or "record") make one problem, their reasons joined."""
@@ -45,6 +53,8 @@ def pydantic_problems(error: ValidationError) -> list[tuple[str, str]]:
         reason = item["msg"]
         if item["type"] == "extra_forbidden":
             reason = "unknown field (check its spelling and section)"
+        elif _percent_for_ratio(item):
+            reason += f" — it is a ratio: {item['input'] / 100:g} for {item['input']:g} %"
         problems.setdefault(_field_name(item["loc"]), []).append(reason)
     return [(name, " or ".join(reasons)) for name, reasons in problems.items()]
 

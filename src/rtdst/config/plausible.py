@@ -31,6 +31,7 @@ PLATFORM_DENSITY = (500.0, 10_000.0)  # kg/m³
 STOREY_HEIGHT_MAX = 20.0  # m
 BUILDING_MASS = (10.0, 1e8)  # kg, whole building
 FIXED_BASE_PERIOD = (0.01, 10.0)  # s
+DAMPING_MAX = 0.3  # damping ratio of a building or of the soil
 PGA_MAX_G = 1.5
 WAVE_SPEED_MIN = 30.0  # m/s, apparent velocity of a travelling wave
 RATE_MIN_HZ = 100.0
@@ -56,6 +57,9 @@ def _soil_warnings(cfg: SystemConfig) -> list[str]:
     soil = cfg.soil
     if soil.kind != "fe":
         return out
+    if soil.damping.ratio > DAMPING_MAX:
+        out.append(f"soil.damping.ratio = {soil.damping.ratio:g} is implausible for a soil "
+                   f"(usually 0.02–0.1, at most {DAMPING_MAX:g})")
     speeds = []
     for i, layer in enumerate(soil.layers):
         where = f"soil.layers[{i}]"
@@ -113,6 +117,9 @@ def _building_warnings(cfg: SystemConfig) -> list[str]:
                        f"{STOREY_HEIGHT_MAX:g} m a storey — is it in mm or cm? (SI: m)")
         out += _range_warning(f"{where}: total floor mass", sum(b.floor_masses), "kg",
                               BUILDING_MASS, " — are floor_masses in tonnes? (SI: kg)", "")
+        if b.damping_ratio > DAMPING_MAX:
+            out.append(f"{where}.damping_ratio = {b.damping_ratio:g} is implausible for a "
+                       f"building (usually 0.01–0.1, at most {DAMPING_MAX:g})")
         lists_agree = len(b.storey_stiffness) == len(b.floor_masses)
         if lists_agree and all(v > 0 for v in (*b.storey_stiffness, *b.floor_masses)):
             out += _range_warning(f"{where}: fixed-base first period", fixed_base_period(b), "s",
