@@ -76,6 +76,8 @@ class Case:
     says: str
     files: dict[str, str | bytes] = field(default_factory=dict)
     folders: tuple[str, ...] = ()
+    keeps: tuple[str, ...] = ()
+    """Files that must be as they were: nothing already recorded is lost."""
 
 
 CASES = [
@@ -104,6 +106,9 @@ CASES = [
     Case("record-time-in-ms", ["simulate", "--record", "r.txt", *SMALL], 0,
          "is its time column in milliseconds?",
          {"r.txt": "".join(f"{20 * k} {a:.5f}\n" for k, a in enumerate(_ACC))}),
+    Case("record-in-m-s2-read-as-g", ["simulate", "--record", "r.txt", "--pga", "record",
+                                      *SMALL], 0, "used as recorded peaks at 5 g",
+         {"r.txt": "".join(f"{t:.2f} {100 * a:.4f}\n" for t, a in _ROWS)}),
     Case("record-at2-dt-before-npts", ["simulate", "--record", "r.AT2", *SMALL], 0, "peaks",
          {"r.AT2": _at2("DT= .0100 SEC, NPTS=  200", _AT2_BODY)}),
     Case("record-at2-cm-s2", ["simulate", "--record", "r.AT2", *SMALL], 2,
@@ -201,6 +206,12 @@ CASES = [
     # --- options --------------------------------------------------------------------------
     Case("output-suffix", ["simulate", *SMALL, "--out", "x.csv"], 0,
          "--out x.csv: written as .nc"),
+    Case("output-exists", ["simulate", "--out", "x.nc"], 2, "exists; pass --force",
+         {"x.nc": "an earlier run"}, keeps=("x.nc",)),
+    Case("campaign-workers-keep-runs", ["campaign", "c.toml", "--workers", "99", "--out",
+                                        "runs"], 2, "use --workers",
+         {"c.toml": _CAMPAIGN, "runs/old/case.json": '{"status": "done"}'},
+         keeps=("runs/old/case.json",)),
     Case("output-folder-missing", ["simulate", "--out", "nodir/x.nc"], 2,
          "--out nodir/x.nc: folder nodir does not exist"),
     Case("serve-port-out-of-range", ["lab", "serve", "--port", "70000"], 2,
@@ -216,6 +227,7 @@ CASES = [
 def test_careless_input(case: Case, tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
     monkeypatch.chdir(tmp_path)
     for name, content in case.files.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         if isinstance(content, bytes):
             (tmp_path / name).write_bytes(content)
         else:
@@ -232,6 +244,8 @@ def test_careless_input(case: Case, tmp_path: Path, monkeypatch: pytest.MonkeyPa
         assert output.count("error:") == 1, output
     warnings = [line for line in output.splitlines() if line.startswith("warning:")]
     assert len(warnings) == len(set(warnings)), output  # each warning once
+    for name in case.keeps:
+        assert (tmp_path / name).read_text(encoding="utf-8") == case.files[name]
 
 
 def test_a_record_warning_is_shown_once_without_a_source_path(tmp_path: Path,

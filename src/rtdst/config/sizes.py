@@ -27,6 +27,7 @@ import os
 from pathlib import Path
 
 from rtdst.config.schema import SystemConfig
+from rtdst.units import G
 
 #: bytes per DOF of the factorisation ≈ C · n^{1/3} (3-D, 2-D), fitted with a margin
 _FILL = {3: 140.0, 2: 40.0}
@@ -142,10 +143,21 @@ def record_warnings(name: str, dt: float, duration: float) -> list[str]:
             f"ground motion (usually {1e3 * lo:g}–{1e3 * hi:g} ms){hint}"]
 
 
-def record_fit_warnings(cfg: SystemConfig, name: str, dt: float, duration: float) -> list[str]:
-    """Warnings about how the run uses the record: past its end, or coarser than its step."""
+#: the peak of a record used as recorded is normally 0.001 g … 2 g
+PLAUSIBLE_RECORD_PGA_G = (1e-3, 2.0)
+
+
+def record_fit_warnings(cfg: SystemConfig, name: str, dt: float, duration: float,
+                        pga: float | None = None) -> list[str]:
+    """Warnings about how the run uses the record: past its end, coarser than its step, or
+    unscaled with a peak (``pga``, m/s²) that suggests the wrong ``ground_motion.units``."""
     gm, rate = cfg.ground_motion, cfg.analysis.rate_hz
     out = []
+    lo, hi = PLAUSIBLE_RECORD_PGA_G
+    if pga is not None and gm.scale_to_pga_g is None and not lo <= pga / G <= hi:
+        out.append(f"record {name!r} used as recorded peaks at {pga / G:.3g} g (read as "
+                   f"ground_motion.units = {gm.units!r}), implausible for a ground motion "
+                   f"(usually {lo:g}–{hi:g} g) — are its values in another unit?")
     span, step = duration * gm.time_scale, dt * gm.time_scale
     if gm.duration is not None and gm.duration > span + step:
         out.append(f"ground_motion.duration = {gm.duration:g} s runs past the end of record "
@@ -189,4 +201,4 @@ def check_run_size(cfg: SystemConfig, base_dir: Path | None = None, order: str =
     rec = load_record(gm.record, base_dir=base_dir, units=gm.units, dt=gm.record_dt)
     check_steps(cfg, rec.duration, test, free)
     return [*plausibility_warnings(cfg, test), *record_warnings(rec.name, rec.dt, rec.duration),
-            *record_fit_warnings(cfg, rec.name, rec.dt, rec.duration)]
+            *record_fit_warnings(cfg, rec.name, rec.dt, rec.duration, rec.pga)]
