@@ -193,6 +193,9 @@ CASES = [
     Case("soil-too-fine", ["modes", "--set", "soil.element_size=0.01"], 2,
          "use soil.element_size ≥"),
     # --- empty inputs ---------------------------------------------------------------------
+    Case("campaign-empty-record", ["campaign", "c.toml"], 2,
+         "cases[0].record: ", {"c.toml": _CAMPAIGN.replace('"elcentro"', '"r.txt"'),
+                               "r.txt": ""}),
     Case("campaign-empty-file", ["campaign", "c.toml"], 2, "c.toml: 1 problem(s)",
          {"c.toml": ""}),
     Case("campaign-no-cases", ["campaign", "c.toml"], 2, "the campaign has no cases",

@@ -191,6 +191,7 @@ def validate_campaign(data: dict[str, Any], source: str = "campaign",
         problems.append(("cases", "the campaign has no cases: give [[cases]] or [[sweeps]]"))
     cases: list[Case] = []
     seen: dict[str, str] = {}
+    read: dict[tuple[str, str, float | None], str] = {}
     for where, given_id, record, pga, overrides, test, rigid in entries:
         if record.lower() in known_records():
             record = record.lower()
@@ -216,11 +217,32 @@ def validate_campaign(data: dict[str, Any], source: str = "campaign",
         except ConfigError as error:
             problems += [(f"{label}: {f}", reason) for f, reason in error.problems]
             continue
+        problems += _readable_record(cfg, f"{where}.record", read)
         cases.append(Case(case_id, record, pga, {**spec.defaults, **overrides}, test, rigid,
                           cfg, rigid_cfg))
     if problems:
         raise ConfigError(problems, source)
     return Campaign(spec.title, cases, source, spec.system, dict(spec.defaults))
+
+
+def _readable_record(cfg: SystemConfig, where: str,
+                     read: dict[tuple[str, str, float | None], str]) -> list[tuple[str, str]]:
+    """A record file that cannot be read, as a problem (each file read once, into ``read``:
+    its error, or ``""``), so that no case fails on it after the campaign has started."""
+    from rtdst.motion.records import RecordError, load_record
+
+    gm = cfg.ground_motion
+    if gm.record in known_records():
+        return []
+    key = (gm.record, gm.units, gm.record_dt)
+    if key not in read:
+        try:
+            load_record(gm.record, units=gm.units, dt=gm.record_dt)
+        except RecordError as error:
+            read[key] = str(error)
+        else:
+            read[key] = ""
+    return [(where, read[key])] if read[key] else []
 
 
 def _shared_config(spec: CampaignSpec, base_dir: Path,
