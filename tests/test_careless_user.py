@@ -126,6 +126,8 @@ CASES = [
          {"c.toml": codecs.BOM_UTF8 + paper_template().encode()}),
     Case("config-utf16", ["simulate", "c.toml", *SMALL], 0, "peaks",
          {"c.toml": paper_template().encode("utf-16")}),
+    Case("config-crlf-tabs", ["simulate", "c.toml", *SMALL], 0, "peaks",
+         {"c.toml": paper_template().replace("\n", "\r\n").replace("  #", "\t#")}),
     Case("config-empty", ["simulate", "c.toml"], 2,
          "(file): is empty; `rtdst init paper.toml` writes", {"c.toml": ""}),
     Case("config-json", ["simulate", "c.toml"], 2, "it looks like JSON",
@@ -190,6 +192,8 @@ CASES = [
     # --- more than the machine has --------------------------------------------------------
     Case("campaign-1024-workers", ["campaign", "c.toml", "--workers", "1024", "--out", "runs"],
          2, "--workers 1024: this machine has", {"c.toml": _CAMPAIGN}),
+    Case("duration-too-long-for-memory", ["simulate", "--duration", "100000", *SMALL[:4]], 2,
+         "102,400,001 steps (100000 s at analysis.rate_hz = 1024)"),
     Case("soil-too-fine", ["modes", "--set", "soil.element_size=0.01"], 2,
          "use soil.element_size ≥"),
     # --- empty inputs ---------------------------------------------------------------------
