@@ -309,13 +309,14 @@ def read_one_column(path: str | Path, dt: float | None = None, units: str = "g")
     """Read one acceleration per line; the step is ``dt`` or a header line ``dt = 0.01``."""
     path = Path(path)
     factor = _unit_factor(units, path)
-    header, numbers, rows, comma = _table(path, _read_lines(path))
+    table = _table(path, _read_lines(path))
     header_dt = None
-    for line, text in header:
+    for line, text in table.header:
         match = _DT_HEADER.match(text)
         if match:
             token = match.group(1)
-            header_dt = _number(token.replace(",", ".") if comma else token, path, line)
+            header_dt = _number(token.replace(",", ".") if table.decimal_comma else token,
+                                path, line)
     if dt is None:
         dt = header_dt
     elif header_dt is not None and not np.isclose(dt, header_dt, rtol=1e-9):
@@ -326,12 +327,12 @@ def read_one_column(path: str | Path, dt: float | None = None, units: str = "g")
                           "header line 'dt = <step in s>'")
     if not dt > 0:
         raise RecordError(f"{path}: time step must be positive, got {dt:g}")
-    values = _columns(path, numbers, rows, 1)[:, 0]
+    values = _columns(path, table.numbers, table.rows, 1)[:, 0]
     if values.size < 2:
         raise RecordError(f"{path}: needs at least two samples")
-    note = _format_note(_Table(header, numbers, rows, comma))
     return Record(path.stem, float(dt), values * factor,
-                  source=f"{path} (one-column text{note})", units_note=_units_note(units))
+                  source=f"{path} (one-column text{_format_note(table)})",
+                  units_note=_units_note(units))
 
 
 def _is_at2(path: Path, lines: list[str]) -> bool:
