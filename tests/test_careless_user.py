@@ -307,3 +307,32 @@ def test_workers_bounded_by_cores_and_memory():
     check_workers(2, cores=2, available=10**12)
     with pytest.raises(SizeError, match=r"use --workers 5 or fewer"):
         check_workers(8, processes=False, cores=64, available=int(5 * WORKER_BYTES / 0.8) + 1)
+
+
+def _numbers(node: object, path: str = "") -> list[str]:
+    """Dotted names of every number (not bool) of a configuration's data."""
+    if isinstance(node, dict):
+        return [n for k, v in node.items() for n in _numbers(v, f"{path}.{k}" if path else k)]
+    if isinstance(node, list):
+        return [n for i, v in enumerate(node) for n in _numbers(v, f"{path}[{i}]")]
+    return [path] if isinstance(node, int | float) and not isinstance(node, bool) else []
+
+
+def test_plausibility_never_fails_on_a_valid_configuration():
+    """Every number of the paper system set to an extreme (1e-300, 1e-9, 1e9): where the
+    configuration is still valid, the warnings are lines of text, never an exception."""
+    from rtdst.config import ConfigError, paper_config, with_overrides
+    from rtdst.config.plausible import plausibility_warnings
+
+    base = paper_config()
+    valid = 0
+    for name in _numbers(base.model_dump(mode="python", exclude_none=True)):
+        for value in (1e-300, 1e-9, 1e9):
+            try:
+                cfg = with_overrides(base, {name: value})
+            except ConfigError:
+                continue
+            valid += 1
+            lines = plausibility_warnings(cfg, test=True)
+            assert all(isinstance(line, str) and line for line in lines), name
+    assert valid > 50

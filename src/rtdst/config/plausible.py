@@ -102,8 +102,11 @@ def fixed_base_period(b: Building) -> float:
     m = np.asarray(b.floor_masses, dtype=float)
     n = len(m)
     stiffness = np.diag(k + np.append(k[1:], 0.0)) - np.diag(k[1:], 1) - np.diag(k[1:], -1)
-    scaled = stiffness / np.sqrt(np.outer(m, m))
-    lowest = float(np.linalg.eigvalsh(scaled)[0]) if n else 0.0
+    with np.errstate(all="ignore"):
+        scaled = stiffness / np.sqrt(np.outer(m, m))
+    if n == 0 or not np.all(np.isfinite(scaled)):
+        return math.nan
+    lowest = float(np.linalg.eigvalsh(scaled)[0])
     return 2.0 * math.pi / math.sqrt(lowest) if lowest > 0 else math.inf
 
 
@@ -121,8 +124,10 @@ def _building_warnings(cfg: SystemConfig) -> list[str]:
             out.append(f"{where}.damping_ratio = {b.damping_ratio:g} is implausible for a "
                        f"building (usually 0.01–0.1, at most {DAMPING_MAX:g})")
         lists_agree = len(b.storey_stiffness) == len(b.floor_masses)
-        if lists_agree and all(v > 0 for v in (*b.storey_stiffness, *b.floor_masses)):
-            out += _range_warning(f"{where}: fixed-base first period", fixed_base_period(b), "s",
+        period = (fixed_base_period(b) if lists_agree and all(
+            v > 0 for v in (*b.storey_stiffness, *b.floor_masses)) else math.nan)
+        if not math.isnan(period):
+            out += _range_warning(f"{where}: fixed-base first period", period, "s",
                                   FIXED_BASE_PERIOD, " — check storey_stiffness (N/m) and "
                                   "floor_masses (kg)", " — check storey_stiffness (N/m, not "
                                   "kN/m) and floor_masses (kg)")
