@@ -183,7 +183,9 @@ def records() -> None:
     for name, text in sorted(known_records().items()):
         table.add_row(name, text)
     console.print(table)
-    console.print("Any file works too: PEER NGA .AT2, two-column (time, acc) or one-column text.")
+    console.print("Any file works too: PEER NGA .AT2, two-column (time, acc) or one-column text, "
+                  "as spreadsheets save it (CSV with commas, semicolons or tabs, decimal "
+                  "commas, UTF-16).")
 
 
 @app.command()
