@@ -225,6 +225,8 @@ CASES = [
          "Invalid value for '--port'"),
     Case("ping-http-url", ["lab", "ping", "http://lab-pc"], 2,
          "expected tcp://host:port or udp://host:port"),
+    Case("lab-url-without-port", ["test", "--lab", "tcp://lab-pc"], 2,
+         "test.network.url: expected tcp://host:port or udp://host:port, got 'tcp://lab-pc'"),
     Case("identify-band-reversed", ["identify", "--band", "40,0.05"], 2,
          "--band '40,0.05': needs 0 ≤ low < high"),
 ]
@@ -265,6 +267,15 @@ def test_a_record_warning_is_shown_once_without_a_source_path(tmp_path: Path,
     assert result.exit_code == 0, result.output
     assert result.output.count("time step 20 s") == 1, result.output
     assert "cli.py" not in result.output and "UserWarning" not in result.output
+
+
+def test_a_run_compared_with_itself_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """``rtdst compare sim.nc sim.nc`` gave 0 % errors, exit 0: now a one-line error."""
+    monkeypatch.chdir(tmp_path)
+    assert runner.invoke(app, ["simulate", *SMALL, "--out", "sim.nc"]).exit_code == 0
+    result = runner.invoke(app, ["compare", "sim.nc", "./sim.nc"])
+    assert result.exit_code == 2, result.output
+    assert "compare: sim.nc is given twice" in result.output
 
 
 @pytest.mark.parametrize(

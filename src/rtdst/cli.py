@@ -451,6 +451,11 @@ def compare_command(
     _check_outputs({"--summary": summary}, input_files(None, test_file, simulation_file),
                    force)
     test, simulation = open_result(test_file), open_result(simulation_file)
+    if test_file.resolve() == simulation_file.resolve():
+        fail(f"compare: {test_file} is given twice; compare a test with a simulation")
+    if test.attrs.get("run_kind") == "simulation" and simulation.attrs.get("run_kind") == "test":
+        fail(f"compare: {test_file} is a simulation and {simulation_file} a test; give the "
+             "test first")
     span = comparison_checks(test, simulation)
     comparison = compare(test, simulation)
     title = f"{test_file} vs {simulation_file}, {span.describe()}"

@@ -53,6 +53,8 @@ def pydantic_problems(error: ValidationError) -> list[tuple[str, str]]:
         reason = item["msg"]
         if item["type"] == "extra_forbidden":
             reason = "unknown field (check its spelling and section)"
+        elif item["type"] == "string_pattern_mismatch" and item["loc"][-1] == "url":
+            reason = f"expected tcp://host:port or udp://host:port, got {item['input']!r}"
         elif _percent_for_ratio(item):
             reason += f" — it is a ratio: {item['input'] / 100:g} for {item['input']:g} %"
         problems.setdefault(_field_name(item["loc"]), []).append(reason)
