@@ -223,6 +223,8 @@ CASES = [
          "--out nodir/x.nc: folder nodir does not exist"),
     Case("serve-port-out-of-range", ["lab", "serve", "--port", "70000"], 2,
          "Invalid value for '--port'"),
+    Case("serve-on-a-missing-cpu", ["lab", "serve", "--cpu", "4096"], 2,
+         "--cpu 4096: not a CPU this process may run on"),
     Case("ping-http-url", ["lab", "ping", "http://lab-pc"], 2,
          "expected tcp://host:port or udp://host:port"),
     Case("lab-url-without-port", ["test", "--lab", "tcp://lab-pc"], 2,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Annotated
 
@@ -83,6 +84,9 @@ def serve(
     cfg = _load(config, set_)
     building = _physical(cfg)
     base_dir = None if config is None else config.parent
+    if cpu is not None and hasattr(os, "sched_getaffinity") and cpu not in (
+            cpus := sorted(os.sched_getaffinity(0))):
+        fail(f"--cpu {cpu}: not a CPU this process may run on ({', '.join(map(str, cpus))})")
     try:
         channel_map = ChannelMap.resolve(cfg.test.network, building.n)
         options = ServeOptions(loop_dt=1.0 / cfg.analysis.rate_hz, host=host, port=port,
