@@ -119,6 +119,9 @@ CASES = [
          "a decimal comma?", {"r.AT2": _at2("NPTS= 2, DT= .0100 SEC", "0,1 0,2")}),
     Case("record-binary", ["simulate", "--record", "r.dat", *SMALL], 2,
          "r.dat: is not a text file", {"r.dat": b"\x00\x01\x02"}),
+    Case("record-excel-workbook", ["simulate", "--record", "r.xlsx", *SMALL], 2,
+         "r.xlsx: is a spreadsheet workbook, not text: save the sheet as CSV",
+         {"r.xlsx": b"PK\x03\x04\x14\x00\x06\x00"}),
     Case("record-missing", ["simulate", "--record", "nowhere.txt", *SMALL], 2,
          "'nowhere.txt' is neither a built-in record"),
     # --- configuration files ------------------------------------------------------------

@@ -45,6 +45,7 @@ _AT2_DT_FIRST = re.compile(r"DT\s*=\s*([-+0-9.eE]+)\s*(?:SEC|S)?\s*,?\s*NPTS\s*=
                            re.IGNORECASE)
 _AT2_G = re.compile(r"(^|[^A-Z/])G([^A-Z/]|$)")
 _AT2_HEADER_LINES = 10  # where the NPTS/DT line is looked for
+_WORKBOOKS = (b"PK\x03\x04", b"\xd0\xcf\x11\xe0")  # .xlsx/.ods (zip), .xls (OLE2)
 
 
 class _Builtin(NamedTuple):
@@ -129,6 +130,8 @@ def _read_lines(path: Path) -> list[str]:
         raw = path.read_bytes()
     except OSError as error:
         raise RecordError(f"{path}: cannot be read: {error.strerror}") from None
+    if raw.startswith(_WORKBOOKS):
+        raise RecordError(f"{path}: is a spreadsheet workbook, not text: save the sheet as CSV")
     try:
         return decode(raw).splitlines()
     except NotText as error:
