@@ -121,7 +121,8 @@ def _pga(text: str | None) -> float | str | None:
     try:
         value = float(text)
     except ValueError:
-        fail(f'--pga {text!r} is neither a number of g nor "record"')
+        hint = " (a decimal comma? write 0.2, not 0,2)" if "," in text else ""
+        fail(f'--pga {text!r} is neither a number of g nor "record"{hint}')
     if not value > 0:
         fail(f'--pga must be positive (g) or "record", got {text}')
     return value

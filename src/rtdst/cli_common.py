@@ -14,6 +14,7 @@ each text once (:func:`warn`, :func:`console_warnings`).
 from __future__ import annotations
 
 import functools
+import re
 import tomllib
 import warnings
 from collections.abc import Callable, Iterator
@@ -51,6 +52,8 @@ def fail(message: str, code: int = exitcodes.BAD_INPUT) -> NoReturn:
     err.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
+
+_DECIMAL_COMMA = re.compile(r"[-+]?\d+,\d+")
 
 _shown: set[str] = set()
 """The warnings shown by the command running (each text once)."""
@@ -99,6 +102,8 @@ def parse_sets(sets: list[str] | None) -> dict[str, Any]:
         try:
             value = tomllib.loads(f"v = {text}")["v"]
         except tomllib.TOMLDecodeError:
+            if _DECIMAL_COMMA.fullmatch(text.strip()):
+                fail(f"--set {item!r}: a decimal comma? write {text.strip().replace(',', '.')}")
             value = text
         out[key.strip()] = value
     return out
