@@ -22,7 +22,14 @@ import xarray as xr
 from rtdst.branch.model import Progress, SystemModel, build
 from rtdst.branch.section import SoilModes
 from rtdst.config import SystemConfig, dumps_config
-from rtdst.config.sizes import available_bytes, check_soil_size, check_steps, record_warnings
+from rtdst.config.plausible import plausibility_warnings
+from rtdst.config.sizes import (
+    available_bytes,
+    check_soil_size,
+    check_steps,
+    record_fit_warnings,
+    record_warnings,
+)
 from rtdst.lab import Lab, lab_from_config
 from rtdst.lab.factory import table_limits
 from rtdst.motion import Excitation, G, Record, load_record, make_excitation, prepare
@@ -44,7 +51,8 @@ def check_run_size(cfg: SystemConfig, base_dir: Path | None = None, order: str =
     gm = cfg.ground_motion
     rec = load_record(gm.record, base_dir=base_dir, units=gm.units, dt=gm.record_dt)
     check_steps(cfg, rec.duration, test, free)
-    return record_warnings(rec.name, rec.dt, rec.duration)
+    return [*plausibility_warnings(cfg, test), *record_warnings(rec.name, rec.dt, rec.duration),
+            *record_fit_warnings(cfg, rec.name, rec.dt, rec.duration, rec.pga)]
 
 
 def excitation_for(model: SystemModel, motion: Record | None = None,

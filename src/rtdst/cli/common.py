@@ -6,13 +6,19 @@ A command function decorated with :func:`guarded` never shows a Python traceback
 user's mistake: the error is one line on stderr and the exit code says what kind it was;
 ``rtdst --debug …`` prints the traceback as well. SIGTERM and SIGHUP stop a command like
 Ctrl-C (:func:`rtdst.interrupts.stop_signals`).
+
+A warning, the command's own or a Python warning raised on the way, is one ``warning:`` line,
+each text once (:func:`warn`, :func:`console_warnings`).
 """
 
 from __future__ import annotations
 
 import functools
+import re
 import tomllib
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any, NoReturn, TypeVar
 
@@ -48,6 +54,44 @@ def fail(message: str, code: int = exitcodes.BAD_INPUT) -> NoReturn:
     raise typer.Exit(code)
 
 
+_DECIMAL_COMMA = re.compile(r"[-+]?\d+,\d+")
+
+_shown: set[str] = set()
+"""The warnings shown by the command running (each text once)."""
+
+
+def warn(text: str) -> None:
+    """One warning line on stderr; a text already shown by this command is not repeated."""
+    if text in _shown:
+        return
+    _shown.add(text)
+    err.print(f"[bold yellow]warning:[/] {escape(text)}", highlight=False, soft_wrap=True)
+
+
+@contextmanager
+def console_warnings() -> Iterator[None]:
+    """Python warnings raised inside shown by :func:`warn`: once, as a clean line, without
+    the source path and line Python would print."""
+
+    def show(message: Warning | str, category: type[Warning], *_: Any, **__: Any) -> None:
+        prefix = "" if issubclass(category, UserWarning) else f"{category.__name__}: "
+        warn(f"{prefix}{message}")
+
+    _shown.clear()
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        yield
+
+
+def _showing_warnings(command: F) -> F:
+    @functools.wraps(command)
+    def run(*args: Any, **kwargs: Any) -> Any:
+        with console_warnings():
+            return command(*args, **kwargs)
+
+    return run  # type: ignore[return-value]
+
+
 def parse_sets(sets: list[str] | None) -> dict[str, Any]:
     """``key=value`` overrides; the value is read as TOML (``2``, ``0.5``, ``"x"``, ``[1, 2]``),
     or taken as text when it is not TOML."""
@@ -59,6 +103,8 @@ def parse_sets(sets: list[str] | None) -> dict[str, Any]:
         try:
             value = tomllib.loads(f"v = {text}")["v"]
         except tomllib.TOMLDecodeError:
+            if _DECIMAL_COMMA.fullmatch(text.strip()):
+                fail(f"--set {item!r}: a decimal comma? write {text.strip().replace(',', '.')}")
             value = text
         out[key.strip()] = value
     return out
@@ -104,7 +150,9 @@ def exit_code_of(error: BaseException) -> tuple[int, str]:
 
 
 def guarded(command: F) -> F:
-    """Run a command with stop signals handled and errors as one line + exit code."""
+    """Run a command with stop signals handled, errors as one line + exit code and
+    warnings as one line each (:func:`console_warnings`)."""
+    command = _showing_warnings(command)
 
     @functools.wraps(command)
     def run(*args: Any, **kwargs: Any) -> Any:
@@ -141,9 +189,11 @@ def load(path: Path | None, overrides: dict[str, Any] | None = None,
         fail(str(error))
 
 
-def check_outputs(outputs: dict[str, Path | None], inputs: list[Path], force: bool) -> None:
+def check_outputs(outputs: dict[str, Path | None], inputs: list[Path], force: bool,
+                  suffixes: dict[str, tuple[str, ...]] | None = None) -> None:
     """Outputs checked before a run starts (design §9.1): never overwritten without
-    ``--force``, never one of the inputs."""
+    ``--force``, never one of the inputs; a warning for a suffix that is not the format's
+    (``suffixes``: option → the usual suffixes)."""
     from rtdst.results import OutputPathError
     from rtdst.results import check_outputs as check
 
@@ -151,3 +201,8 @@ def check_outputs(outputs: dict[str, Path | None], inputs: list[Path], force: bo
         check(outputs, inputs, force)
     except OutputPathError as error:
         fail(str(error))
+    for option, path in outputs.items():
+        usual = (suffixes or {}).get(option)
+        if path is not None and usual and path.suffix.lower() not in usual:
+            warn(f"{option} {path}: written as {usual[0]} (the format of {option}), whatever "
+                 "its name says")

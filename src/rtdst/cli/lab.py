@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Annotated
 
@@ -42,7 +43,8 @@ def serve(
                                           " (cfg, building) → Lab)")] = "virtual",
     host: Annotated[str, typer.Option(help="Address to bind (loopback unless told).")]
     = "127.0.0.1",
-    port: Annotated[int, typer.Option(help="Port (0: any free one, printed).")] = 8090,
+    port: Annotated[int, typer.Option(min=0, max=65535,
+                                      help="Port (0: any free one, printed).")] = 8090,
     udp: Annotated[bool, typer.Option("--udp", help="Serve over UDP instead of TCP.")] = False,
     allow: Annotated[list[str] | None, typer.Option(
         help="Client address allowed to connect (repeatable; default: any).")] = None,
@@ -80,6 +82,9 @@ def serve(
     cfg = _load(config, set_)
     building = _physical(cfg)
     base_dir = None if config is None else config.parent
+    if cpu is not None and hasattr(os, "sched_getaffinity") and cpu not in (
+            cpus := sorted(os.sched_getaffinity(0))):
+        fail(f"--cpu {cpu}: not a CPU this process may run on ({', '.join(map(str, cpus))})")
     try:
         channel_map = ChannelMap.resolve(cfg.test.network, building.n)
         options = ServeOptions(loop_dt=1.0 / cfg.analysis.rate_hz, host=host, port=port,
@@ -137,7 +142,12 @@ def ping(
     """Handshake and round trips with a zero command: latency table and channel sizes."""
     from rtdst.lab.base import LabError
     from rtdst.lab.network import ping as run_ping
+    from rtdst.lab.network.link import Address
 
+    try:
+        Address.parse(url)
+    except ValueError as error:
+        fail(str(error))
     cfg = _load(config, set_)
     building = _physical(cfg)
     try:

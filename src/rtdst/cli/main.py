@@ -32,6 +32,7 @@ from rtdst.cli.common import (
     input_files,
     parse_sets,
     state,
+    warn,
 )
 from rtdst.cli.common import check_outputs as _check_outputs
 from rtdst.cli.common import load as _load
@@ -108,7 +109,8 @@ def _pga(text: str | None) -> float | str | None:
     try:
         value = float(text)
     except ValueError:
-        fail(f'--pga {text!r} is neither a number of g nor "record"')
+        hint = " (a decimal comma? write 0.2, not 0,2)" if "," in text else ""
+        fail(f'--pga {text!r} is neither a number of g nor "record"{hint}')
     if not value > 0:
         fail(f'--pga must be positive (g) or "record", got {text}')
     return value
@@ -121,9 +123,13 @@ def _record_inputs(cfg: SystemConfig, config: Path | None) -> list[Path]:
     return input_files(config, *(base / p for p in paths if p))
 
 
+_RUN_SUFFIXES = {"--out": (".nc",), "--summary": (".json",), "--mat": (".mat",)}
+"""What the outputs of ``simulate`` and ``test`` are, by suffix."""
+
+
 def _warn(warnings: list[str]) -> None:
     for text in warnings:
-        err.print(f"[bold yellow]warning:[/] {text}", highlight=False, soft_wrap=True)
+        warn(text)
 
 
 @app.command()
@@ -150,7 +156,9 @@ def records() -> None:
     for name, text in sorted(known_records().items()):
         table.add_row(name, text)
     console.print(table)
-    console.print("Any file works too: PEER NGA .AT2, two-column (time, acc) or one-column text.")
+    console.print("Any file works too: PEER NGA .AT2, two-column (time, acc) or one-column text, "
+                  "as spreadsheets save it (CSV with commas, semicolons or tabs, decimal "
+                  "commas, UTF-16).")
 
 
 @app.command()
@@ -166,6 +174,7 @@ def modes(
     """Soil modes kept by the reduction: frequency, x-participation, cumulative."""
     from rtdst.branch.cache import cached_reduction
     from rtdst.branch.summary import reduction_summary, summary_table
+    from rtdst.config.plausible import plausibility_warnings
     from rtdst.config.sizes import check_soil_size
     from rtdst.results import write_text
 
@@ -174,6 +183,7 @@ def modes(
     if cfg.soil.kind == "rigid":
         fail("soil.kind is 'rigid': there is no soil to reduce")
     check_soil_size(cfg)
+    _warn(plausibility_warnings(cfg))
     with _progress() as progress:
         reduced = cached_reduction(cfg, progress)
     rows = reduced.mode_table()
@@ -245,7 +255,7 @@ def simulate(
     cfg = _load(config, _option_overrides(record=record, pga=_pga(pga), duration=duration,
                                           rate=_rate(dt)), set_)
     _check_outputs({"--out": out, "--summary": summary, "--mat": mat},
-                   _record_inputs(cfg, config), force)
+                   _record_inputs(cfg, config), force, _RUN_SUFFIXES)
     base_dir = None if config is None else config.parent
     _warn(check_run_size(cfg, base_dir, "full" if full_order else "reduced", test=False))
     with _progress() as progress:
@@ -326,7 +336,7 @@ def run_test_command(
     cfg = _load(config, _option_overrides(record=record, pga=_pga(pga), duration=duration,
                                           rate=rate, lab=lab, coupling=coupling), set_)
     _check_outputs({"--out": out, "--summary": summary, "--mat": mat},
-                   _record_inputs(cfg, config), force)
+                   _record_inputs(cfg, config), force, _RUN_SUFFIXES)
     base_dir = None if config is None else config.parent
     _warn(check_run_size(cfg, base_dir, "reduced", test=True))
     with _progress() as progress:
@@ -412,6 +422,11 @@ def compare_command(
     _check_outputs({"--summary": summary}, input_files(None, test_file, simulation_file),
                    force)
     test, simulation = open_result(test_file), open_result(simulation_file)
+    if test_file.resolve() == simulation_file.resolve():
+        fail(f"compare: {test_file} is given twice; compare a test with a simulation")
+    if test.attrs.get("run_kind") == "simulation" and simulation.attrs.get("run_kind") == "test":
+        fail(f"compare: {test_file} is a simulation and {simulation_file} a test; give the "
+             "test first")
     span = comparison_checks(test, simulation)
     comparison = compare(test, simulation)
     title = f"{test_file} vs {simulation_file}, {span.describe()}"
@@ -426,9 +441,29 @@ def compare_command(
         console.print(f"wrote {summary}")
 
 
+def _campaign_warnings(campaign) -> None:
+    """Each implausible value of the cases once, with the cases it is in."""
+    from rtdst.config.plausible import plausibility_warnings
+
+    where: dict[str, list[str]] = {}
+    for case in campaign.cases:
+        for text in plausibility_warnings(case.config, case.test):
+            where.setdefault(text, []).append(case.id)
+    for text, ids in where.items():
+        shown = ", ".join(ids[:3]) + (f" and {len(ids) - 3} more" if len(ids) > 3 else "")
+        warn(f"{text} (case{'s' if len(ids) > 1 else ''} {shown})")
+
+
 def _run_campaign_with_progress(campaign, out: Path, scheduler: str | None,
                                 workers: int | None):
     from rtdst.campaign import run_campaign
+    from rtdst.campaign.runner import check_workers
+
+    if scheduler is not None and workers is not None:
+        warn(f"--workers {workers} is not used with --scheduler (the cluster has its own)")
+    elif workers is not None:
+        check_workers(workers)
+    _campaign_warnings(campaign)
 
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn(
             "{task.completed:.0f}/{task.total:.0f}"), TimeElapsedColumn(), console=err) as bar:

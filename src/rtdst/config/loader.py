@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 from collections.abc import Iterable
 from pathlib import Path
@@ -11,6 +12,7 @@ from pydantic import ValidationError
 
 from rtdst.config.registry import BUILTIN_RECORDS
 from rtdst.config.schema import SystemConfig
+from rtdst.textfile import NotText, decode
 
 _TOLERANCE = 1e-6
 
@@ -36,6 +38,14 @@ def _field_name(loc: tuple[Any, ...]) -> str:
     return name or "(top level)"
 
 
+def _percent_for_ratio(item: Any) -> bool:
+    """A ratio (below 1) given as a percentage (1–100)."""
+    bound = (item.get("ctx") or {}).get("lt", (item.get("ctx") or {}).get("le"))
+    value = item.get("input")
+    return (item["type"] in ("less_than", "less_than_equal") and bound == 1.0
+            and isinstance(value, int | float) and 1.0 <= value <= 100.0)
+
+
 def pydantic_problems(error: ValidationError) -> list[tuple[str, str]]:
     """pydantic's errors as ``(field, reason)`` pairs in this project's wording; the branches
     of a union (``pga_g``: a number or "record") make one problem, their reasons joined."""
@@ -44,6 +54,10 @@ def pydantic_problems(error: ValidationError) -> list[tuple[str, str]]:
         reason = item["msg"]
         if item["type"] == "extra_forbidden":
             reason = "unknown field (check its spelling and section)"
+        elif item["type"] == "string_pattern_mismatch" and item["loc"][-1] == "url":
+            reason = f"expected tcp://host:port or udp://host:port, got {item['input']!r}"
+        elif _percent_for_ratio(item):
+            reason += f" — it is a ratio: {item['input'] / 100:g} for {item['input']:g} %"
         problems.setdefault(_field_name(item["loc"]), []).append(reason)
     return [(name, " or ".join(reasons)) for name, reasons in problems.items()]
 
@@ -159,8 +173,10 @@ def _record_problems(cfg: SystemConfig, base_dir: Path | None) -> Problems:
 
 def system_problems(cfg: SystemConfig, base_dir: Path | None = None) -> Problems:
     """Cross-field checks of a system; every problem found, as ``(field, reason)``."""
+    from rtdst.config.plausible import plausibility_problems
+
     return [*_layer_problems(cfg), *_platform_problems(cfg), *_building_problems(cfg),
-            *_record_problems(cfg, base_dir)]
+            *_record_problems(cfg, base_dir), *plausibility_problems(cfg)]
 
 
 def validate(data: dict[str, Any], source: str = "configuration",
@@ -176,29 +192,46 @@ def validate(data: dict[str, Any], source: str = "configuration",
     return cfg
 
 
-def parse_toml(text: str, source: str) -> dict[str, Any]:
+_YAML_LINE = re.compile(r"^\s*[A-Za-z_][\w.-]*:(\s|$)", re.MULTILINE)
+
+
+def _not_toml_hint(text: str) -> str:
+    """What a file that is not TOML looks like instead (JSON, YAML), if anything."""
+    if text.lstrip().startswith(("{", "[{")):
+        return " — it looks like JSON; write TOML (key = value, [sections])"
+    if _YAML_LINE.search(text) and "=" not in text:
+        return " — it looks like YAML; write TOML (key = value, [sections])"
+    return ""
+
+
+def parse_toml(text: str, source: str, empty: str = "") -> dict[str, Any]:
     """TOML text as a dict, or a :class:`ConfigError` naming ``source`` (configuration and
-    campaign files alike)."""
+    campaign files alike); an empty file is refused, ``empty`` saying what to do."""
+    if not text.strip():
+        raise ConfigError([("(file)", f"is empty{empty}")], source)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
-        raise ConfigError([("(file)", f"is not valid TOML: {error}")], source) from None
+        raise ConfigError([("(file)", f"is not valid TOML: {error}{_not_toml_hint(text)}")],
+                          source) from None
 
 
 def loads_config(text: str, source: str = "configuration",
                  base_dir: Path | None = None) -> SystemConfig:
     """Parse and validate TOML text."""
-    return validate(parse_toml(text, source), source, base_dir)
+    return validate(parse_toml(text, source, "; `rtdst init paper.toml` writes the paper's "
+                               "system to start from"), source, base_dir)
 
 
 def read_text(path: Path) -> str:
-    """A configuration file's text, or a :class:`ConfigError` saying why it cannot be read."""
+    """A configuration file's text (UTF-8, with or without a BOM, or UTF-16, as editors save
+    it), or a :class:`ConfigError` saying why it cannot be read."""
     try:
-        return path.read_text(encoding="utf-8")
+        return decode(path.read_bytes(), latin1=False)
     except OSError as error:
         raise ConfigError([("(file)", f"cannot be read: {error.strerror}")], str(path)) from None
-    except UnicodeDecodeError:
-        raise ConfigError([("(file)", "is not UTF-8 text")], str(path)) from None
+    except NotText as error:
+        raise ConfigError([("(file)", str(error))], str(path)) from None
 
 
 def load_config(path: str | Path) -> SystemConfig:

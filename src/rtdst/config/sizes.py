@@ -14,8 +14,11 @@
 
 :func:`check_soil_size` and :func:`check_steps` refuse a run whose estimate exceeds what is
 available with a :class:`SizeError` saying what to change (``rtdst.workflow.check_run_size``
-applies both with the record loaded), and :func:`record_warnings` flags a record whose time
-step is implausible for a ground motion (a two-column file with its time in ms).
+applies both with the record loaded and returns the run's warnings: the configuration's
+implausible values, :mod:`rtdst.config.plausible`), :func:`record_warnings` flags a record
+whose time step is implausible for a ground motion (a two-column file with its time in ms),
+and :func:`record_fit_warnings` a duration past the record's end and an analysis step coarser
+than the record's.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import math
 import os
 
 from rtdst.config.schema import SystemConfig
+from rtdst.units import G
 
 #: bytes per DOF of the factorisation ≈ C · n^{1/3} (3-D, 2-D), fitted with a margin
 _FILL = {3: 140.0, 2: 40.0}
@@ -137,6 +141,33 @@ def record_warnings(name: str, dt: float, duration: float) -> list[str]:
             " — is its time column in another unit, or the dt = header wrong?")
     return [f"record {name!r}: time step {dt:g} s ({duration:g} s long) is implausible for a "
             f"ground motion (usually {1e3 * lo:g}–{1e3 * hi:g} ms){hint}"]
+
+
+#: the peak of a record used as recorded is normally 0.001 g … 2 g
+PLAUSIBLE_RECORD_PGA_G = (1e-3, 2.0)
+
+
+def record_fit_warnings(cfg: SystemConfig, name: str, dt: float, duration: float,
+                        pga: float | None = None) -> list[str]:
+    """Warnings about how the run uses the record: past its end, coarser than its step, or
+    unscaled with a peak (``pga``, m/s²) that suggests the wrong ``ground_motion.units``."""
+    gm, rate = cfg.ground_motion, cfg.analysis.rate_hz
+    out = []
+    lo, hi = PLAUSIBLE_RECORD_PGA_G
+    if pga is not None and gm.scale_to_pga_g is None and not lo <= pga / G <= hi:
+        out.append(f"record {name!r} used as recorded peaks at {pga / G:.3g} g (read as "
+                   f"ground_motion.units = {gm.units!r}), implausible for a ground motion "
+                   f"(usually {lo:g}–{hi:g} g) — are its values in another unit?")
+    span, step = duration * gm.time_scale, dt * gm.time_scale
+    if gm.duration is not None and gm.duration > span + step:
+        out.append(f"ground_motion.duration = {gm.duration:g} s runs past the end of record "
+                   f"{name!r} ({span:g} s): its last {gm.duration - span:.3g} s are zeros "
+                   "(free vibration)")
+    if 1.0 / rate > 1.001 * step:
+        out.append(f"the analysis step {1 / rate:.3g} s (analysis.rate_hz = {rate:g}) is coarser "
+                   f"than the record's {step:.3g} s ({name!r}): its content above "
+                   f"{rate / 2:.3g} Hz is lost")
+    return out
 
 
 def check_steps(cfg: SystemConfig, record_duration: float, test: bool,
