@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import signal
 import time
 
 import numpy as np
@@ -190,21 +192,25 @@ def test_package_warmup_compiles_every_kernel() -> None:
     warmup()  # compiles or loads from numba's cache; must not touch any state
 
 
-def test_ramp_down_survives_a_second_interrupt() -> None:
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_a_signal_stops_the_loop_before_the_next_step_and_a_second_is_ignored(
+        signum: int, capfd: pytest.CaptureFixture[str]) -> None:
     sent: list[float] = []
-    hits = [0]
 
     def send(k: int, a: float) -> None:
-        if len(sent) == 3 and hits[0] == 0:
-            hits[0] = 1
-            raise KeyboardInterrupt
+        if len(sent) == 3:  # a second signal in the middle of the ramp-down
+            os.kill(os.getpid(), signum)
         sent.append(a)
 
     def step(k: int) -> None:
         if k == 1:
-            raise KeyboardInterrupt
+            os.kill(os.getpid(), signum)  # delivered here; the handler only records it
 
     out = run_realtime(step, 5, 1000.0, ramp=RampDown(send, lambda: 1.0, duration=0.01),
                        overrun=TOLERANT)
-    assert sent[-1] == 0.0 and len(sent) == 10
-    assert "1 interrupt(s) ignored during the stop" in out.stopped_because
+    name = signal.Signals(signum).name
+    assert out.steps_done == 2 and out.cause == "signal"  # step 1 finished, step 2 never ran
+    assert f"stopped by {name} at step 2" in out.stopped_because
+    assert sent[-1] == 0.0 and len(sent) == 10  # the ramp ran to its end
+    assert "1 signal(s) ignored during the stop" in out.stopped_because
+    assert f"rtdst: {name} ignored: the table is ramping down" in capfd.readouterr().err

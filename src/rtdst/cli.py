@@ -20,7 +20,7 @@ import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from rtdst import exitcodes
+from rtdst import exitcodes, interrupts
 from rtdst.cli_common import (
     CpusAwakeOpt,
     ForceOpt,
@@ -35,6 +35,7 @@ from rtdst.cli_common import (
 )
 from rtdst.config import ConfigError, SystemConfig, load_config, paper_config, paper_template
 from rtdst.config import with_overrides as _with_overrides
+from rtdst.interrupts import StopSignal, signal_name
 from rtdst.lab.cli import lab_app
 from rtdst.units import G
 
@@ -346,28 +347,42 @@ def run_test_command(
     from rtdst.workflow import build, excitation_for, run_test
     from rtdst.workflow import simulate as run_simulation
 
-    cfg = _load(config, _option_overrides(record=record, pga=_pga(pga), duration=duration,
-                                          rate=rate, lab=lab, coupling=coupling), set_)
-    _check_outputs({"--out": out, "--summary": summary, "--mat": mat},
-                   _record_inputs(cfg, config), force)
     base_dir = None if config is None else config.parent
-    _warn(check_run_size(cfg, base_dir, "reduced", test=True))
-    with _progress() as progress:
-        model = build(cfg, "reduced", progress)
-        exc = excitation_for(model, base_dir=base_dir)
-        sim = run_simulation(model, exc, progress)
-    if realtime:
-        console.print(f"running the test in real time at {cfg.analysis.rate_hz:g} Hz …")
+
+    def prepare() -> tuple[SystemConfig, Any, Any, Any]:
+        cfg = _load(config, _option_overrides(record=record, pga=_pga(pga), duration=duration,
+                                              rate=rate, lab=lab, coupling=coupling), set_)
+        _check_outputs({"--out": out, "--summary": summary, "--mat": mat},
+                       _record_inputs(cfg, config), force)
+        _warn(check_run_size(cfg, base_dir, "reduced", test=True))
+        with _progress() as progress:
+            model = build(cfg, "reduced", progress)
+            exc = excitation_for(model, base_dir=base_dir)
+            return cfg, model, exc, run_simulation(model, exc, progress)
+
+    cfg, model, exc, sim = interrupts.interruptible(prepare)  # a stop ends it within 20 ms
+    if realtime:  # everything slow first: the line is printed as the clock starts
+        err.print("preparing the test (compiling the loop, connecting the lab) …",
+                  highlight=False)
         ts = run_test(model, exc, realtime=True, base_dir=base_dir, rt_priority=rt_priority,
-                      cpus_awake=cpus_awake)
+                      cpus_awake=cpus_awake, on_start=lambda: console.print(
+                          f"running the test in real time at {cfg.analysis.rate_hz:g} Hz …"))
     else:
         with _progress() as progress:
+            progress("preparing the test (compiling the loop)", 0.0)
             ts = run_test(model, exc, realtime=False, progress=progress, base_dir=base_dir)
+    late = interrupts.pending()
+    if late:  # after the last step: the file is complete and says that the stop came
+        interrupts.honour()
+        ts.attrs["stop_requested"] = (f"{signal_name(StopSignal(late))} after the last step "
+                                      "(every step ran)")
     for path, write in ((out, save), (mat, export_mat)):
         if path is not None:
             write(ts, path)
             console.print(f"wrote {path}")
     _report_test(ts, sim, cfg, summary)
+    if late:
+        raise StopSignal(late)
     if not attr_flag(ts, "completed"):
         cause = str(ts.attrs.get("stop_cause", ""))
         raise typer.Exit(exitcodes.LAB_FAILURE if cause in ("lab", "watchdog")

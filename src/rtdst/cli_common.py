@@ -4,8 +4,9 @@ repeatable ``--set key=value`` override of a configuration.
 
 A command function decorated with :func:`guarded` never shows a Python traceback for a
 user's mistake: the error is one line on stderr and the exit code says what kind it was;
-``rtdst --debug …`` prints the traceback as well. SIGTERM and SIGHUP stop a command like
-Ctrl-C (:func:`rtdst.interrupts.stop_signals`).
+``rtdst --debug …`` prints the traceback as well. SIGINT, SIGTERM and SIGHUP are recorded
+(:func:`rtdst.interrupts.stop_signals`) and stop the command at its next safe point; one
+that came after the command's last safe point still ends it with exit code 130.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from rich.console import Console
 from rich.markup import escape
 
 from rtdst import exitcodes
-from rtdst.interrupts import signal_name, stop_signals
+from rtdst.interrupts import check_stop, signal_name, stop_signals
 
 console = Console()
 err = Console(stderr=True)
@@ -109,7 +110,9 @@ def guarded(command: F) -> F:
     def run(*args: Any, **kwargs: Any) -> Any:
         try:
             with stop_signals():
-                return command(*args, **kwargs)
+                result = command(*args, **kwargs)
+                check_stop()  # the last safe point: a stop is never lost
+                return result
         except (typer.Exit, click.exceptions.Exit, click.ClickException, click.Abort):
             raise
         except (Exception, KeyboardInterrupt) as error:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Literal
 
@@ -23,6 +24,7 @@ from rtdst.branch.model import Progress, SystemModel, build
 from rtdst.branch.section import SoilModes
 from rtdst.config import SystemConfig, dumps_config
 from rtdst.config.sizes import check_steps, record_warnings
+from rtdst.interrupts import check_stop, interruptible
 from rtdst.lab import Lab, lab_from_config
 from rtdst.lab.factory import table_limits
 from rtdst.motion import Excitation, G, Record, load_record, make_excitation, prepare
@@ -72,7 +74,8 @@ def simulate(model: SystemModel, motion: Record | Excitation | None = None,
 def run_test(model: SystemModel, motion: Record | Excitation | None = None, *,
              realtime: bool = False, lab: Lab | None = None, progress: Progress = None,
              base_dir: Path | None = None, rt_priority: int | None = None,
-             cpus_awake: bool = False) -> xr.Dataset:
+             cpus_awake: bool = False, on_start: Callable[[], object] | None = None
+             ) -> xr.Dataset:
     """The real-time test (paper §3.4): partitioned loop against the lab of ``[test]``.
 
     Returns the simulation's Dataset layout plus the table command/achieved motion, the
@@ -80,6 +83,9 @@ def run_test(model: SystemModel, motion: Record | Excitation | None = None, *,
     that stops early (overrun, NaN, lost lab, limit) still returns every step recorded up to
     the stop; ``attrs["stopped_because"]`` says why. ``rt_priority`` and ``cpus_awake``: the
     loop's real-time conditions (:func:`~rtdst.realtime.executive.run_realtime`).
+    ``on_start()`` is called once everything slow is done (compilation, warm-up, the lab
+    connected), just before the clock starts. A stop signal before then raises
+    :class:`~rtdst.interrupts.StopSignal` at the next safe point (design §9.3).
     """
     cfg = model.config
     tc = cfg.test
@@ -87,15 +93,17 @@ def run_test(model: SystemModel, motion: Record | Excitation | None = None, *,
     physical = next((b for b in model.buildings if b.role == "physical"), None)
     if physical is None:
         raise ValueError("a real-time test needs a building with role = 'physical'")
+    check_stop()
     lab = lab if lab is not None else lab_from_config(cfg, physical, base_dir)
     compensation = tc.compensation
     if tc.lab == "ideal":  # no delay: nothing to compensate
         compensation = compensation.model_copy(update={"method": "none"})
-    test = PartitionedTest(model, exc, lab, coupling=tc.coupling, compensation=compensation,
-                           table_model=getattr(tc, "table_model", None),
-                           limits=table_limits(cfg), force=tc.force,
-                           rocking=(tc.rocking_equivalence, tc.rocking_damping_floor),
-                           residual_lowpass=tc.residual_lowpass)
+    test = interruptible(lambda: PartitionedTest(  # compiles: a stop ends it (design §9.3)
+        model, exc, lab, coupling=tc.coupling, compensation=compensation,
+        table_model=getattr(tc, "table_model", None), limits=table_limits(cfg),
+        force=tc.force, rocking=(tc.rocking_equivalence, tc.rocking_damping_floor),
+        residual_lowpass=tc.residual_lowpass))
+    check_stop()
     step = test.step
     if progress is not None and not realtime:
         every = max(1, test.n_steps // 50)
@@ -110,13 +118,14 @@ def run_test(model: SystemModel, motion: Record | Excitation | None = None, *,
     # task that never sleeps is throttled by Linux (sched_rt_runtime_us, 95 %).
     period_us = 1e6 * test.dt
     spin_us = period_us if rt_priority is None else 0.5 * period_us
-    test.open()
     try:
+        test.open()
         outcome = run_realtime(
             step, test.n_steps, 1.0 / test.dt, realtime=realtime,
             overrun=OverrunPolicy(tc.overrun_periods, tc.max_overruns),
             ramp=test.stop, spin_us=spin_us, rt_priority=rt_priority,
-            watchdog_s=tc.watchdog, finish=test.close, cpus_awake=cpus_awake)
+            watchdog_s=tc.watchdog, finish=test.close, cpus_awake=cpus_awake,
+            on_start=on_start)
     finally:
         test.close()  # idempotent: closed already unless the loop itself failed
     result = result_of_test(test, outcome)

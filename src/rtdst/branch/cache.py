@@ -25,6 +25,7 @@ import numpy as np
 from rtdst.branch.reduce import Candidates, Progress, ReducedSoil, reduce_soil
 from rtdst.branch.section import ModeSection, mode_section
 from rtdst.config import SystemConfig
+from rtdst.interrupts import check_stop, interruptible
 
 FORMAT_VERSION = 2
 """Bump when the stored arrays or their meaning change: old files are then ignored
@@ -77,7 +78,7 @@ def cached_reduction(cfg: SystemConfig, progress: Progress = None) -> ReducedSoi
         else:
             _tell(progress, "done", 1.0)
             return reduced
-    reduced = _compute(cfg, progress)
+    reduced = interruptible(lambda: _compute(cfg, progress))  # a stop ends it (design §9.3)
     try:
         save_reduction(path, reduced, key_material(cfg))
     except OSError as exc:
@@ -102,6 +103,7 @@ def _compute(cfg: SystemConfig, progress: Progress) -> ReducedSoil:
 
 
 def _tell(progress: Progress, stage: str, fraction: float) -> None:
+    check_stop()  # a safe point for a stop signal (design §9.3)
     if progress is not None:
         progress(stage, fraction)
 

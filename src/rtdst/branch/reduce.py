@@ -63,6 +63,7 @@ import scipy.sparse.linalg as spla
 from scipy.spatial import cKDTree
 
 from rtdst.branch.section import ModeSection, SoilModes
+from rtdst.interrupts import check_stop
 
 if TYPE_CHECKING:
     from rtdst.config import SystemConfig
@@ -1024,6 +1025,7 @@ def modal_reduction(K: sp.sparray, M: sp.sparray, r_x: np.ndarray,
 
 
 def _tell(progress: Progress, message: str, fraction: float) -> None:
+    check_stop()  # a safe point for a stop signal (design §9.3)
     if progress is not None:
         progress(message, fraction)
 

@@ -13,13 +13,14 @@ deadline (threshold 1: the next step cannot start on time). The loop stops on
   :class:`~rtdst.lab.base.LimitExceeded`, …),
 - a step that has not returned after ``watchdog_s`` (:mod:`~rtdst.realtime.watchdog`: a lab
   call that never returns),
-- SIGINT, SIGTERM or SIGHUP (all three alike, design §9.3),
+- SIGINT, SIGTERM or SIGHUP (all three alike, design §9.3): the handler only records the
+  request (:data:`rtdst.interrupts.STOP`), which the loop reads before every step,
 
 and then, if a ramp is given, stops the table: a :class:`RampDown` brings the command from
 its last value to exactly zero (linear or cosine, over ``duration`` s), a
 :class:`~rtdst.lab.stopping.LabStop` sends the planned safe stop (at rest inside the limits,
 then back to the centre; design §9.4) — either prepared before the clock starts, sent at the
-loop rate, a second interrupt not cutting it short. It then calls
+loop rate, a second signal ignored with a message. It then calls
 ``on_abort(steps_done, stopped_because)`` and returns a :class:`RunOutcome` saying why it
 stopped (``cause``: ``completed``, ``signal``, ``overrun``, ``limit``, ``lab``,
 ``watchdog``, ``nonfinite`` or ``error``). Everything the step recorded up to the stop stays
@@ -49,7 +50,8 @@ from typing import Literal, Protocol
 
 import numpy as np
 
-from rtdst.interrupts import signal_name, stop_signals
+from rtdst import interrupts
+from rtdst.interrupts import StopSignal, signal_name, stop_signals
 from rtdst.lab.base import LabError, LimitExceeded
 from rtdst.realtime import cpu_latency
 from rtdst.realtime.watchdog import LabUnresponsive, Watchdog
@@ -242,6 +244,7 @@ class _Loop:
     def stop(self, exc: BaseException, where: str, watchdog: Watchdog | None) -> None:
         self.cause = stop_cause(exc)
         if isinstance(exc, KeyboardInterrupt):
+            interrupts.honour()  # this stop is the request's: what follows lets it finish
             self.reason = f"stopped by {signal_name(exc)} {where}"
             return
         self.error = exc
@@ -256,6 +259,7 @@ def _run_steps(step_fn: Callable[[int], object], n_steps: int, period_ns: float,
     """The fixed-rate loop itself; fills ``compute``/``late`` (µs) step by step."""
     perf = time.perf_counter_ns
     limit_ns = policy.threshold_periods * period_ns
+    stop = interrupts.STOP  # the stop signals' record, read before every step
     loop = _Loop()
     try:
         for k in range(n_steps):
@@ -266,6 +270,9 @@ def _run_steps(step_fn: Callable[[int], object], n_steps: int, period_ns: float,
             else:
                 start = perf()
                 lateness = 0
+            if stop[0]:
+                loop.stop(StopSignal(int(stop[0])), f"at step {k}", watchdog)
+                return loop
             try:
                 if beat is not None:
                     beat[1] = k
@@ -295,7 +302,7 @@ def _run_steps(step_fn: Callable[[int], object], n_steps: int, period_ns: float,
                     return loop
         if realtime:
             _wait_until(t0 + int(n_steps * period_ns), spin_ns)
-    except KeyboardInterrupt as exc:  # between steps (while waiting)
+    except KeyboardInterrupt as exc:  # SIGINT where Python's own handler is installed
         loop.stop(exc, f"after {loop.done} steps", watchdog)
     return loop
 
@@ -337,7 +344,8 @@ def run_realtime(step_fn: Callable[[int], object], n_steps: int, rate_hz: float,
                  pause_gc: bool = True, rt_priority: int | None = None,
                  watchdog_s: float | None = None,
                  finish: Callable[[], object] | None = None,
-                 cpus_awake: bool = False) -> RunOutcome:
+                 cpus_awake: bool = False,
+                 on_start: Callable[[], object] | None = None) -> RunOutcome:
     """Run ``step_fn(0 … n_steps−1)`` at ``rate_hz`` on absolute deadlines (see module doc).
 
     ``warmup()`` runs before the clock starts; ``spin_us`` is the busy-wait before each
@@ -347,7 +355,9 @@ def run_realtime(step_fn: Callable[[int], object], n_steps: int, rate_hz: float,
     still under the loop's priority: a network lab hears that the test ended at once, not
     after the process has gone back to ordinary scheduling (where, on a shared core, it may
     wait longer than the lab side's watchdog allows). ``cpus_awake``: idle CPUs poll while
-    the loop runs in real time (design §11.11).
+    the loop runs in real time (design §11.11). ``on_start()`` runs last before the clock
+    starts, after everything slow (say there that the test runs). A stop requested before
+    then raises :class:`~rtdst.interrupts.StopSignal` (no step has run).
     """
     if n_steps < 0:
         raise ValueError(f"n_steps must be ≥ 0, got {n_steps}")
@@ -371,6 +381,9 @@ def run_realtime(step_fn: Callable[[int], object], n_steps: int, rate_hz: float,
         stack.enter_context(_loop_conditions(pause_gc, rt_priority, notes))
         dog = stack.enter_context(Watchdog(watchdog_s)) if watchdog_s is not None else None
         beat = dog.beat if dog is not None else None
+        interrupts.check_stop()
+        if on_start is not None:
+            on_start()
         t0 = time.perf_counter_ns() + int(lead_periods * period_ns)
         loop = _run_steps(step_fn, n_steps, period_ns, realtime, policy, spin_ns, t0,
                           compute, late, beat, dog)
@@ -379,6 +392,8 @@ def run_realtime(step_fn: Callable[[int], object], n_steps: int, rate_hz: float,
             ramp_cmds, ramp_note = _stop_table(ramp, loop.done, rate_hz, realtime, spin_ns,
                                                beat)
             loop.reason = f"{loop.reason}; {ramp_note}"
+        if loop.aborted and interrupts.pending():  # a signal during another stop's ramp
+            loop.reason += f"; {signal_name(StopSignal(interrupts.honour()))} during the stop"
         if loop.aborted and on_abort is not None:
             on_abort(loop.done, loop.reason)
         if finish is not None:
@@ -420,26 +435,24 @@ def _stop_table(ramp: Ramp, first_step: int, rate_hz: float, realtime: bool, spi
     n = values.shape[0]
     period_ns = 1e9 / rate_hz
     t0 = time.perf_counter_ns() + int(period_ns)
-    ignored = 0
-    i = 0
-    while i < n:  # a second interrupt does not cut the stop short: the table must stop
-        try:
+    before = interrupts.ignored()
+    with interrupts.phase("the table is ramping down to rest, the safe way out"):
+        for i in range(n):  # a second signal does not cut the stop short
             if realtime:
                 _wait_until(t0 + int(i * period_ns), spin_ns)
             if beat is not None:
                 beat[1] = first_step + i
                 beat[0] = time.perf_counter_ns()
-            ramp.send(first_step + i, float(values[i]))
+            try:
+                ramp.send(first_step + i, float(values[i]))
+            except Exception as exc:
+                if beat is not None:
+                    beat[0] = 0
+                return values[:i].copy(), (f"{note}; table stop interrupted after {i} of {n} "
+                                           f"commands: {type(exc).__name__}: {exc}")
             if beat is not None:
                 beat[0] = 0
-            i += 1
-        except KeyboardInterrupt:
-            ignored += 1
-        except Exception as exc:
-            if beat is not None:
-                beat[0] = 0
-            return values[:i].copy(), (f"{note}; table stop interrupted after {i} of {n} "
-                                       f"commands: {type(exc).__name__}: {exc}")
+    ignored = interrupts.ignored() - before
     if ignored:
-        note += f" ({ignored} interrupt(s) ignored during the stop)"
+        note += f" ({ignored} signal(s) ignored during the stop)"
     return values[:n].copy(), f"{note} ({n} commands over {n / rate_hz:.3g} s)"

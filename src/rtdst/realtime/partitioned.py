@@ -45,6 +45,7 @@ from scipy import signal
 
 from rtdst.branch.model import SystemModel
 from rtdst.config.schema import Compensation
+from rtdst.interrupts import check_stop, interruptible
 from rtdst.lab.base import Lab, LabSetup, TableLimits, validate_measurement
 from rtdst.lab.stopping import LabStop
 from rtdst.motion import Excitation
@@ -820,10 +821,13 @@ class PartitionedTest:
 
     # ------------------------------------------------------------------ running
     def open(self) -> None:
-        """Connect the lab, compile the kernel, prime the first command (before the clock)."""
-        self._warm_kernel()
-        self.lab.warmup()
+        """Connect the lab, compile the kernel, prime the first command (before the clock).
+        The compilation runs while stop signals are looked at (design §9.3)."""
+        interruptible(self._warm_kernel)
+        interruptible(self.lab.warmup)
+        check_stop()
         self.lab.open(self.setup)
+        check_stop()
         if hasattr(self.lab, "storey_shear"):
             self.lab_shear = prefaulted(self.n_steps, self.physical.n)
         if hasattr(self.lab, "truth"):

@@ -15,6 +15,7 @@ acts on storey velocities relative to the moving base (design §2.3).
 
 from __future__ import annotations
 
+import functools
 import itertools
 import time as _time
 from collections.abc import Callable
@@ -26,6 +27,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from rtdst import status
+from rtdst.interrupts import check_stop, interruptible
 from rtdst.results.history import BuildingHistory, SimulationResult
 from rtdst.solvers import kernels, newmark
 from rtdst.solvers.bundles import (
@@ -198,9 +200,9 @@ def _run_dense(model: SystemModel, bld: BuildingArrays, b: np.ndarray, ug: np.nd
     for n0, n1 in itertools.pairwise(edges):
         if progress is not None:
             progress(f"monolithic {order}: step {n0} of {nt - 1}", n0 / max(nt - 1, 1))
-        kernels.run_reduced(int(n0), int(n1), coef, an.newton_tolerance,
-                            an.max_newton_iterations, ug, g, cond, bld, slin, ss, st, *scratch,
-                            stats, out)
+        interruptible(functools.partial(  # a stop ends the run between chunks (design §9.3)
+            kernels.run_reduced, int(n0), int(n1), coef, an.newton_tolerance,
+            an.max_newton_iterations, ug, g, cond, bld, slin, ss, st, *scratch, stats, out))
         if stats[2] != status.OK:
             break
     if progress is not None and stats[2] == status.OK:
@@ -233,8 +235,10 @@ def _run_full(model: SystemModel, bld: BuildingArrays, b: np.ndarray, ug: np.nda
     tol, max_iter = an.newton_tolerance, an.max_newton_iterations
     every = max(1, (nt - 1) // _CHUNKS)
     for n in range(nt - 1):
-        if progress is not None and n % every == 0:
-            progress(f"monolithic full: step {n} of {nt - 1}", n / (nt - 1))
+        if n % every == 0:
+            check_stop()  # a safe point for a stop signal (design §9.3)
+            if progress is not None:
+                progress(f"monolithic full: step {n} of {nt - 1}", n / (nt - 1))
         ug_eff = ug[n + 1] + af * ug[n]
         ws = newmark.mass_history(us, vs, as_, coef)
         wb = newmark.mass_history(st.u, st.v, st.a, coef) - ug_eff[bld.plat]

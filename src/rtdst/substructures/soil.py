@@ -24,6 +24,7 @@ import scipy.sparse as sp
 from skfem import Basis, ElementHex1, ElementQuad1, Mesh, MeshHex, MeshQuad
 
 from rtdst.config import Platform, SystemConfig
+from rtdst.interrupts import check_stop
 
 Progress = Callable[[str, float], None] | None
 
@@ -114,7 +115,11 @@ def build_soil(cfg: SystemConfig, progress: Progress = None) -> SoilFE:
     """Mesh and assemble the soil D of ``cfg`` (design §2.1); ``progress(message, fraction)``."""
     soil = cfg.soil
     dim = soil.dimension
-    report = progress or (lambda message, fraction: None)
+
+    def report(message: str, fraction: float) -> None:
+        check_stop()  # a safe point for a stop signal (design §9.3)
+        if progress is not None:
+            progress(message, fraction)
 
     report("meshing the soil block", 0.0)
     grid = grid_lines(cfg)
