@@ -558,10 +558,13 @@ def test_killed_server_process_the_client_stops_and_keeps_every_step(folder, slo
     assert json.loads(back.attrs["timing"])["link"]["lost"] is not None
 
 
-def test_ctrl_c_on_the_lab_side_ramps_down_and_tells_the_client(folder, small):
-    """SIGINT to `rtdst lab serve` mid-session: it drops the link, ramps its table to zero,
-    writes the record and exits 130; the client's next round trip fails at once."""
-    server = Server(small, folder / "interrupted", "--no-realtime")
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_ctrl_c_on_the_lab_side_ramps_down_and_tells_the_client(folder, small, signum):
+    """SIGINT, SIGTERM or SIGHUP to `rtdst lab serve` mid-session: it drops the link, ramps
+    its table to zero, writes the record and exits 130; the client's next round trip fails
+    at once."""
+    name = signal.Signals(signum).name
+    server = Server(small, folder / f"interrupted-{name}", "--no-realtime")
     try:
         peer = PeerClient(HOST, server.port)
         peer.send_id()
@@ -569,14 +572,44 @@ def test_ctrl_c_on_the_lab_side_ramps_down_and_tells_the_client(folder, small):
             peer.send(SET_TRIAL, (0.0, 0.0, 0.4, k / 1024))
             peer.send(GET_DAQ)
             peer.recv()
-        server.proc.send_signal(signal.SIGINT)
+        server.proc.send_signal(signum)
         assert peer.closed_by_server(wait=30.0)  # a bound, not a timing: a loaded CI is slow
         assert server.proc.wait(20) == 130
         record = server.sessions(1)[0]
     finally:
         server.stop()
-    assert "interrupted on the lab side" in record.attrs["stopped_because"]
+    assert f"interrupted on the lab side ({name})" in record.attrs["stopped_because"]
     assert record["table_command"].values[-1] == 0.0 and record.attrs["updates"] == 3
+
+
+def test_sigterm_to_the_lab_server_mid_test_stops_both_sides_with_their_codes(folder, slow):
+    """`rtdst lab serve` (real time) gets SIGTERM while `rtdst test` runs against it: the
+    server ramps its table to zero, writes the session record and exits 130; the client hears
+    the link go, stops, writes every step it ran and exits 4 (the lab failed)."""
+    server = Server(slow, folder / "sigterm-mid-test", "--budget", "8")
+    out = folder / "sigterm-mid-test.nc"
+    try:
+        client = subprocess.Popen(
+            [str(RTDST), "test", str(slow), "--lab", server.url, "--out", str(out)],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        end = time.monotonic() + 300  # the client compiles its loop first (a bound)
+        while "handshake" not in server.log.read_text():
+            assert client.poll() is None and time.monotonic() < end, client.stdout.read()
+            time.sleep(0.05)
+        time.sleep(1.0)  # mid-session: the record is 3 s long
+        server.proc.send_signal(signal.SIGTERM)
+        assert server.proc.wait(30) == 130, server.log.read_text()
+        text = client.communicate(timeout=60)[0]
+        assert client.returncode == 4, text
+        record = server.sessions(1)[0]
+    finally:
+        server.stop()
+    assert "interrupted on the lab side (SIGTERM)" in record.attrs["stopped_because"]
+    assert "ramped to zero" in record.attrs["stopped_because"]
+    assert record["table_command"].values[-1] == 0.0
+    ds = open_result(out)
+    assert ds.attrs["stop_cause"] == "lab" and 0 < ds.sizes["time"] < 3 * 128 + 1
+    assert "Traceback" not in text
 
 
 def test_ctrl_c_on_the_numerical_side_ramps_down_over_the_live_link(lockstep):

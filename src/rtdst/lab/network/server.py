@@ -48,8 +48,14 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from rtdst import status
-from rtdst.interrupts import deferred_signals
+from rtdst import interrupts, status
+from rtdst.interrupts import (
+    check_stop,
+    deferred_signals,
+    honour,
+    interruptible,
+    signal_name,
+)
 from rtdst.lab.base import Lab, LabError, LabSetup, LimitExceeded, TableLimits
 from rtdst.lab.network import channels, controller, fastpath
 from rtdst.lab.network.channels import ChannelMap
@@ -336,22 +342,25 @@ class LabServer:
         the server says it is listening, so that no client waits on a compiler."""
         if self._lab is None:
             lab = self.make_lab()
-            lab.warmup()
-            channels.warmup()
-            controller.warmup()
-            if fastpath.AVAILABLE:
-                fastpath.warmup()
-                if self._compiled_controller(lab):
-                    lab.open(self.lab_setup())
-                    try:
-                        arrays, limits, _, shear = lab.controller_args
-                        controller.warmup_virtual(arrays, limits, shear, self.map.ext_size)
-                    finally:
-                        lab.close()
+            interruptible(lambda: self._compile(lab))  # a stop ends it (design §9.3)
             self.scheduling = claim_scheduling(self.opt.cpu, self.opt.rt_priority)
             self.log(f"scheduling: {self.scheduling}")
             self._lab = lab
         return self._lab
+
+    def _compile(self, lab: Lab) -> None:
+        lab.warmup()
+        channels.warmup()
+        controller.warmup()
+        if fastpath.AVAILABLE:
+            fastpath.warmup()
+            if self._compiled_controller(lab):
+                lab.open(self.lab_setup())
+                try:
+                    arrays, limits, _, shear = lab.controller_args
+                    controller.warmup_virtual(arrays, limits, shear, self.map.ext_size)
+                finally:
+                    lab.close()
 
     def serve(self) -> list[SessionSummary]:
         """Serve clients one at a time until ``max_sessions`` or Ctrl-C."""
@@ -403,8 +412,11 @@ class LabServer:
         return not self.opt.allow or host in self.opt.allow
 
     def _wait_for_client(self):
-        """``(conn, peer)`` for TCP, ``(None, peer)`` for UDP after the hello; None if refused."""
+        """``(conn, peer)`` for TCP, ``(None, peer)`` for UDP after the hello; None if refused.
+        Waits at a safe point for stop signals every 0.1 s (design §9.3)."""
         sock = self.sock
+        while not select.select([sock], [], [], 0.1)[0]:
+            check_stop()
         if self.opt.udp:
             sock.setblocking(True)  # a session leaves it non-blocking
             data, peer = sock.recvfrom(MAX_UDP_DATAGRAM + 1)
@@ -520,8 +532,11 @@ class _Session:
         if self.udp:
             sock = self.srv.sock
             while True:
+                check_stop()
                 left = (deadline_ns - time.perf_counter_ns()) * 1e-9
-                if left <= 0 or not select.select([sock], [], [], left)[0]:
+                if left <= 0 or not select.select([sock], [], [], min(left, 0.1))[0]:
+                    if left > 0.1:
+                        continue
                     raise _SessionEnd(f"no message from the client within "
                                       f"{self.opt.timeout_s:g} s (timeout)")
                 data, peer = sock.recvfrom(MAX_UDP_DATAGRAM + 1)
@@ -534,7 +549,10 @@ class _Session:
                 return
         got = 0
         while got < nbytes:
+            check_stop()
             left = (deadline_ns - time.perf_counter_ns()) * 1e-9
+            if 0.1 < left and not select.select([self.conn], [], [], 0.1)[0]:
+                continue
             if left <= 0 or not select.select([self.conn], [], [], left)[0]:
                 raise _SessionEnd(f"no message from the client within {self.opt.timeout_s:g} s"
                                   " (timeout)" + (f"; {got} of {nbytes} bytes came (short "
@@ -573,6 +591,7 @@ class _Session:
                 self.srv.log(f"client {sm.client}: {sm.stopped_because}")
                 return
             except KeyboardInterrupt:  # the table has not moved: nothing to ramp
+                honour()
                 sm.stopped_because = "interrupted on the lab side during the handshake"
                 self.srv.interrupted = True
                 return
@@ -591,15 +610,17 @@ class _Session:
                 reason, clean = "completed", True
             except _SessionEnd as end:
                 reason, clean = str(end), end.clean
-            except KeyboardInterrupt:
-                reason, clean = "interrupted on the lab side (Ctrl-C)", False
+            except KeyboardInterrupt as stop:
+                reason = f"interrupted on the lab side ({signal_name(stop)})"
+                clean = False
+                honour()  # this session's stop: the ramp-down and the record follow
                 self.srv.interrupted = True
             except (LabError, OSError) as exc:
                 reason, clean = f"{type(exc).__name__}: {exc}", False
             except Exception as exc:  # a fault of the served lab: the table still comes down
                 reason, clean = f"internal error {type(exc).__name__}: {exc}", False
             try:
-                with deferred_signals():  # the table comes down whatever arrives now
+                with deferred_signals("the table is ramping down to rest, the safe way out"):
                     self._drop_link()
                     if not clean:
                         sm.watchdog.append({"tick": self.tick, "time_s": self._lab_time(),
@@ -807,8 +828,10 @@ class _Session:
         self._setup_reader()
         timeout = self.opt.timeout_s
         while True:
+            check_stop()  # a safe point at every update and every 0.2 s without one
             t0 = time.perf_counter()
             while not self._wait(min(timeout, 0.2)):
+                check_stop()
                 if time.perf_counter() - t0 > timeout:
                     raise _SessionEnd(f"watchdog: no update for {timeout:g} s after update "
                                       f"{int(self.ist[UPDATES])} (timeout)")
@@ -839,7 +862,10 @@ class _Session:
         spin_ns = int(ctl[controller.SPIN])
         perf = time.perf_counter_ns
         ist, fst = self.ist, self.fst
+        stop = interrupts.STOP  # the stop signals' record, read at every turn (design §9.3)
         while True:
+            if stop[0]:
+                check_stop()
             left = ist[controller.DEADLINE] - perf()
             if left > spin_ns:
                 if self._compiled is not None:
@@ -877,6 +903,7 @@ class _Session:
                 rec.spare_flat)
             if self.tick:
                 lab.advanced_to(self.tick - 1)
+            check_stop()  # the kernel returns at a signal, Python's handler ran on the way
             if code == controller.BLOCK_FULL:
                 rec.next_block()
             elif code == controller.LIMIT:
