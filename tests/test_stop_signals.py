@@ -113,22 +113,22 @@ class Moment:
 
 
 def _schedule(realtime: bool) -> list[Moment]:
-    T, I, H = signal.SIGTERM, signal.SIGINT, signal.SIGHUP  # noqa: N806
+    term, intr, hup = signal.SIGTERM, signal.SIGINT, signal.SIGHUP
     loop_marker = "STEP 300" if realtime else "STEP 500"
     return [
-        Moment("PHASE compile", I, 0.3),           # the first run compiles the loop kernel
-        Moment("RUN", T, 0.0),                     # configuration
-        Moment("RUN", H, 0.4),
-        Moment("PHASE build", I, hold=True),       # model build (cached reduction)
-        Moment("PHASE simulate", T, hold=True),    # the monolithic simulation
-        Moment("PHASE simulate", H, 0.3),
-        Moment("PHASE compile", T, hold=True),     # compilation, warm-up, lab open
-        Moment("SAMPLE", H, hold=True),            # the loop's first step
-        Moment("STEP 100", I, hold=True),
-        Moment(loop_marker, T, hold=True, again=True),   # + a second one in the ramp-down
-        Moment("STEP 700", H, hold=True),
-        Moment("STEP 900", I, 0.05),
-        Moment("PHASE write", T, hold=True),       # after every step ran, before the file
+        Moment("PHASE compile", intr, 0.3),       # the first run compiles the loop kernel
+        Moment("RUN", term, 0.0),                 # configuration
+        Moment("RUN", hup, 0.4),
+        Moment("PHASE build", intr, hold=True),   # model build (cached reduction)
+        Moment("PHASE simulate", term, hold=True),  # the monolithic simulation
+        Moment("PHASE simulate", hup, 0.3),
+        Moment("PHASE compile", term, hold=True),   # compilation, warm-up, lab open
+        Moment("SAMPLE", hup, hold=True),         # the loop's first step
+        Moment("STEP 100", intr, hold=True),
+        Moment(loop_marker, term, hold=True, again=True),  # + a second one in the ramp-down
+        Moment("STEP 700", hup, hold=True),
+        Moment("STEP 900", intr, 0.05),
+        Moment("PHASE write", term, hold=True),   # after every step ran, before the file
     ]
 
 
@@ -200,6 +200,7 @@ def _check(run: Run, m: Moment, out: Path, realtime: bool) -> None:
     if not sampled:  # stopped before the loop: nothing recorded, nothing written
         assert run.code == exitcodes.INTERRUPTED, text
         assert f"error: interrupted ({name})" in text and not out.exists(), text
+        assert run.took < 10.0, run  # prompt (a bound: this machine is shared and loaded)
         return
     ds = open_result(out)  # a sample exists: the file exists, with every sample
     assert ds.sizes["time"] == run.last_step + 1
@@ -245,8 +246,6 @@ def test_signals_at_moments_over_a_whole_test_each_stop_it(env, tmp_path, realti
         for i, (m, out) in enumerate(zip(moments, outs, strict=True)):
             run = _drive(harness, i, m)
             _check(run, m, out, realtime)
-            if m.marker == "RUN" or m.hold and not m.marker.startswith(("STEP", "PHASE w")):
-                assert run.took < 10.0, run  # prompt (a generous bound on a loaded machine)
         harness.proc.wait(timeout=60)
     finally:
         harness.close()
@@ -265,7 +264,7 @@ def test_a_stop_during_a_forced_recompile_ends_the_command(env, tmp_path, signum
     try:
         run = _drive(harness, 0, Moment(marker, signum, 0.5))
         _check(run, Moment(marker, signum, 0.5), out, False)
-        assert run.code == exitcodes.INTERRUPTED and run.took < 10.0, run
+        assert run.code == exitcodes.INTERRUPTED, run
     finally:
         harness.close()
 

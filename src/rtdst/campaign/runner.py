@@ -43,6 +43,7 @@ import xarray as xr
 import rtdst.workflow as workflow
 from rtdst import __version__
 from rtdst.campaign.spec import Campaign, Case
+from rtdst.interrupts import check_stop
 from rtdst.results import (
     attr_flag,
     compare,
@@ -227,6 +228,7 @@ def _prepare_reductions(todo: list[Case], out: Path,
     ready: set[str] = set()
     left = []
     for case in todo:
+        check_stop()  # between reductions (each has its own safe points)
         key = cache_key(case.config) if case.config.soil.kind == "fe" else None
         if key is not None and key not in ready and key not in failures:
             try:
@@ -285,14 +287,19 @@ def _run_on(client: Any, queue: deque[Case], out: Path, records: dict[str, dict[
 
     submit()
     tell(len(running))
-    for future in completed:
-        case, started = running.pop(future)
-        try:
-            records[case.id] = future.result()
-        except Exception as error:  # the worker was lost, the task cancelled, …
-            records[case.id] = _failure(case, out, f"the case did not complete on the cluster: "
-                                        f"{type(error).__name__}: {error}", error,
-                                        time.perf_counter() - started)
+    while running:
+        check_stop()  # a safe point every 0.1 s: a stop leaves the cases not done pending
+        if not completed.has_ready():
+            time.sleep(0.1)
+            continue
+        for future in completed.next_batch(block=False):
+            case, started = running.pop(future)
+            try:
+                records[case.id] = future.result()
+            except Exception as error:  # the worker was lost, the task cancelled, …
+                records[case.id] = _failure(
+                    case, out, f"the case did not complete on the cluster: "
+                    f"{type(error).__name__}: {error}", error, time.perf_counter() - started)
         submit()
         tell(len(running))
 

@@ -33,7 +33,9 @@ import numpy as np
 import scipy.optimize
 import scipy.signal
 
+from rtdst import interrupts
 from rtdst.lab.base import Lab, LabSetup, TableLimits
+from rtdst.lab.stopping import LabStop
 
 Section = tuple[float, float]
 """A second-order section ``(frequency in Hz, damping ratio)``."""
@@ -150,18 +152,37 @@ def check_drive(drive: np.ndarray, dt: float, limits: TableLimits) -> None:
 
 def run_drive(lab: Lab, drive: np.ndarray, dt: float, n_floors: int,
               limits: TableLimits | None = None, building: str = "S1") -> np.ndarray:
-    """Send ``drive`` open loop; return the measured table acceleration at every step."""
+    """Send ``drive`` open loop; return the measured table acceleration at every step.
+
+    A stop signal (design §9.3), read before every step, brings the table to rest inside
+    its limits (:class:`~rtdst.lab.stopping.LabStop`) and raises
+    :class:`~rtdst.interrupts.StopSignal`."""
     limits = TableLimits() if limits is None else limits
     achieved = np.empty(drive.size)
-    lab.warmup()
+    interrupts.interruptible(lab.warmup)
+    stop = LabStop(lab, limits, dt)
+    flag = interrupts.STOP
+    interrupts.check_stop()
     lab.open(LabSetup(dt, n_floors, drive.size, limits, building))
     try:
         for k, c in enumerate(drive):
+            if flag[0]:
+                _stop_table(stop, k)
             lab.command(k, float(c))
             achieved[k] = lab.measure().table_acceleration
     finally:
         lab.close()
     return achieved
+
+
+def _stop_table(stop: LabStop, step: int) -> None:
+    """The planned safe stop from where the drive is, then the stop signal raised."""
+    signum = interrupts.honour()
+    values, _ = stop.commands()
+    with interrupts.phase("the table is ramping down to rest, the safe way out"):
+        for i, a in enumerate(values):
+            stop.send(step + i, float(a))
+    raise interrupts.StopSignal(signum)
 
 
 # --------------------------------------------------------------------------- estimate + fit

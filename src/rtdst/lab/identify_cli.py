@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from rtdst.cli_common import ForceOpt, SetOpt, console, fail, guarded, input_files, parse_sets
+from rtdst.interrupts import interruptible
 
 
 def _pair(text: str, what: str) -> tuple[float, float]:
@@ -63,7 +64,7 @@ def identify_command(
     overrides = ({"test.lab": "network", "test.network.url": lab} if "://" in lab
                  else {"test.lab": lab})
     cfg = _load(config, {**overrides, **parse_sets(set_)})
-    model = build(cfg, "reduced")
+    model = interruptible(lambda: build(cfg, "reduced"))  # a stop ends it (design §9.3)
     physical = next((b for b in model.buildings if b.role == "physical"), None)
     if physical is None:
         fail("identification needs a building with role = 'physical' (the specimen)")
@@ -75,7 +76,8 @@ def identify_command(
                   f"{band} Hz) …")
     achieved = run_drive(the_lab, drive, dt, physical.n, limits, physical.name)
     fr = frequency_response(drive, achieved, dt, segment)
-    fit = identify_model(fr, _pair(fit_band, "--fit-band"), pairs=pairs, highpass=highpass)
+    fit = interruptible(lambda: identify_model(fr, _pair(fit_band, "--fit-band"), pairs=pairs,
+                                               highpass=highpass))
     fit.source = (f"rtdst identify --lab {lab}: {duration:g} s of band-limited noise "
                   f"({band} Hz, RMS {rms:g} m/s², seed {seed}), H1 over {segment:g} s "
                   f"segments, fitted over {fit.band[0]:.3g}–{fit.band[1]:.3g} Hz")
