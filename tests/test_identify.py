@@ -76,3 +76,33 @@ def test_csi_shows_the_specimens_fixed_base_mode():
     freq = np.linspace(0.5, 20.0, 200)
     product = q.response(freq) * fit.response(freq, with_delay=False)
     np.testing.assert_allclose(np.abs(product), 1.0 / (1.0 + (freq / 100.0) ** 2), atol=0.005)
+
+
+def test_a_stop_signal_during_the_drive_brings_the_table_to_rest_and_stops():
+    """SIGTERM in the middle of the drive (design §9.3): no further drive step is sent, the
+    planned safe stop is (its last command 0, the reference at rest within 1e-9), then
+    StopSignal."""
+    import os
+    import signal
+
+    from rtdst.interrupts import StopSignal, stop_signals
+
+    class Counting(VirtualLab):
+        drive_steps = 0
+
+        def command(self, step: int, table_acceleration: float) -> None:
+            Counting.drive_steps += 1
+            if step == 500:
+                os.kill(os.getpid(), signal.SIGTERM)  # recorded by the handler, not raised
+            super().command(step, table_acceleration)
+
+    lab = Counting(_specimen(), TableModel())
+    safe: list[float] = []
+    lab.safe_command = lambda k, a: (safe.append(a), VirtualLab.safe_command(lab, k, a))
+    drive = drive_signal(DT, 4.0, (0.5, 20.0), 0.4, seed=1)
+    with stop_signals(), pytest.raises(StopSignal, match="SIGTERM"):
+        run_drive(lab, drive, DT, 4)
+    assert Counting.drive_steps == 501  # step 500 was the last of the drive
+    assert len(safe) > 0 and safe[-1] == 0.0
+    a, v, x = lab.reference
+    assert max(abs(a), abs(v), abs(x)) < 1e-9
