@@ -53,6 +53,6 @@ def test_every_module_is_in_the_api_reference():
     src = root / "src"
     modules = {".".join(p.relative_to(src).with_suffix("").parts)
                for p in (src / "rtdst").rglob("*.py") if p.name != "__init__.py"}
-    cli = {m for m in modules if m.endswith(("cli", "cli_common", "__main__"))}
+    cli = {m for m in modules if m.startswith("rtdst.cli.") or m == "rtdst.__main__"}
     missing = sorted(modules - cli - listed)
     assert not missing, f"add to docs/api/*.md: {missing}"

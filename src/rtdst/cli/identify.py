@@ -20,6 +20,7 @@ from rtdst.cli.common import (
     parse_sets,
     warn,
 )
+from rtdst.interrupts import interruptible
 
 
 def _pair(text: str, what: str, nyquist: float) -> tuple[float, float]:
@@ -82,7 +83,7 @@ def identify_command(
     if segment > duration / 2:
         warn(f"--segment {segment:g} s is more than half of --duration {duration:g} s: too few "
              "segments are averaged for the coherence to mean anything")
-    model = build(cfg, "reduced")
+    model = interruptible(lambda: build(cfg, "reduced"))  # a stop ends it (design §9.3)
     physical = next((b for b in model.buildings if b.role == "physical"), None)
     if physical is None:
         fail("identification needs a building with role = 'physical' (the specimen)")
@@ -94,7 +95,7 @@ def identify_command(
                   f"{band} Hz) …")
     achieved = run_drive(the_lab, drive, dt, physical.n, limits, physical.name)
     fr = frequency_response(drive, achieved, dt, segment)
-    fit = identify_model(fr, fit_range, pairs=pairs, highpass=highpass)
+    fit = interruptible(lambda: identify_model(fr, fit_range, pairs=pairs, highpass=highpass))
     fit.source = (f"rtdst identify --lab {lab}: {duration:g} s of band-limited noise "
                   f"({band} Hz, RMS {rms:g} m/s², seed {seed}), H1 over {segment:g} s "
                   f"segments, fitted over {fit.band[0]:.3g}–{fit.band[1]:.3g} Hz")
