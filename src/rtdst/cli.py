@@ -151,14 +151,21 @@ def _check_outputs(outputs: dict[str, Path | None], inputs: list[Path], force: b
 @guarded
 def init(
     path: Annotated[Path, typer.Argument(help="File to write, e.g. paper.toml")],
+    soil: Annotated[str | None, typer.Option(
+        help="A soil from outside instead of the block: matrices | modes.")] = None,
     force: Annotated[bool, typer.Option(help="Overwrite an existing file.")] = False,
 ) -> None:
     """Write the paper's system, with this project's defaults, as a commented TOML file."""
+    from rtdst.config.templates import KINDS, soil_template
     from rtdst.results import write_text
 
+    if soil is not None and soil not in KINDS:
+        fail(f"--soil {soil!r}: choose one of {', '.join(KINDS)}")
     _check_outputs({"PATH": path}, [], force)
-    write_text(path, paper_template())
-    console.print(f"wrote {path} (the paper's system; every value says where it comes from)")
+    write_text(path, paper_template() if soil is None else soil_template(soil))
+    console.print(f"wrote {path} (the paper's system; every value says where it comes from)"
+                  if soil is None else f"wrote {path} (the paper's buildings on a soil "
+                  f"imported as {soil}; edit the file names)")
 
 
 @app.command()
@@ -180,6 +187,10 @@ def modes(
     config: ConfigArg = None,
     vtk: Annotated[Path | None, typer.Option(help="Write mode shapes (.vtu, ParaView).")] = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the mode table.")] = None,
+    export: Annotated[Path | None, typer.Option(
+        help="Write the soil for another program or to read back: soil.mtx or soil.hb (the "
+             "matrices, nodes, DOF map and a soil.toml that reads them), modes.nc or "
+             "modes.npz (the kept modes).")] = None,
     show: Annotated[int, typer.Option(min=0, help="Rows of the table to print (0 = all).")] = 20,
     set_: SetOpt = None,
     force: ForceOpt = False,
@@ -191,9 +202,20 @@ def modes(
     from rtdst.results import write_text
 
     cfg = _load(config, sets=set_)
-    _check_outputs({"--vtk": vtk, "--json": json_out}, input_files(config), force)
+    outputs = {"--vtk": vtk, "--json": json_out, "--export": export}
+    if export is not None and export.suffix.lower() not in (".nc", ".npz"):
+        from rtdst.substructures.imported import SoilImportError, matrix_files
+
+        try:
+            outputs.update({f"--export ({k})": p for k, p in matrix_files(export).items()})
+        except SoilImportError:
+            fail(f"--export {export}: write .mtx or .hb (matrices) or .nc or .npz (modes)")
+    _check_outputs(outputs, input_files(config, *map(Path, cfg.soil.files().values())), force)
     if cfg.soil.kind == "rigid":
         fail("soil.kind is 'rigid': there is no soil to reduce")
+    if cfg.soil.kind == "modes" and (vtk is not None or (
+            export is not None and export.suffix.lower() not in (".nc", ".npz"))):
+        fail("soil.kind is 'modes': there are no matrices or mesh to write")
     check_soil_size(cfg)
     with _progress() as progress:
         reduced = cached_reduction(cfg, progress)
@@ -213,6 +235,10 @@ def modes(
         write_text(json_out, json.dumps({"n_dofs": reduced.n_dofs, "summary": summary,
                                          "modes": rows}, indent=2))
         console.print(f"wrote {json_out}")
+    if vtk is not None and cfg.soil.kind == "matrices":
+        fail("--vtk: imported matrices have no mesh to draw the modes on")
+    if export is not None:
+        _export_soil(cfg, reduced, export)
     if vtk is not None:
         from rtdst.substructures.soil import build_soil
         from rtdst.substructures.vtk import write_modes_vtk
@@ -221,6 +247,22 @@ def modes(
             soil = build_soil(cfg, progress)
         write_modes_vtk(soil, reduced.shapes, reduced.frequencies_hz, vtk)
         console.print(f"wrote {vtk}")
+
+
+def _export_soil(cfg: SystemConfig, reduced: Any, path: Path) -> None:
+    """``modes --export``: the kept modes, or the soil's matrices (design §2.1.1)."""
+    if path.suffix.lower() in (".nc", ".npz"):
+        from rtdst.branch.modes_file import write_modes
+
+        written = [write_modes(reduced, path)]
+    else:
+        from rtdst.substructures.imported import write_matrices
+        from rtdst.substructures.soil import build_soil
+
+        with _progress() as progress:
+            soil = build_soil(cfg, progress)
+        written = write_matrices(soil, cfg, path)
+    console.print(f"wrote {', '.join(str(p) for p in written)}")
 
 
 def _peaks_table(summary: dict[str, dict[str, float]], title: str) -> Table:

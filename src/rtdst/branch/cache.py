@@ -5,8 +5,9 @@ same soil needs the same modes, so :func:`cached_reduction` keeps them in
 ``$RTDST_CACHE_DIR`` (default ``~/.cache/rtdst``) as ``reduction-<key>.npz`` beside a small
 ``reduction-<key>.json`` that shows what the file is. The key is the SHA-256 of the canonical
 JSON of everything that changes the reduction: ``cfg.soil``, ``cfg.platforms``,
-``cfg.reduction`` and :data:`FORMAT_VERSION`. Files are written atomically (temporary file,
-then ``os.replace``); an unreadable file is recomputed with a warning.
+``cfg.reduction`` and :data:`FORMAT_VERSION`, and the SHA-256 of each file an imported soil
+reads (design §2.1.1), so that a changed file is reduced again. Files are written atomically
+(temporary file, then ``os.replace``); an unreadable file is recomputed with a warning.
 """
 
 from __future__ import annotations
@@ -39,12 +40,28 @@ def cache_dir() -> Path:
 
 def key_material(cfg: SystemConfig) -> dict[str, Any]:
     """What the reduction depends on, as plain JSON data."""
-    return {
+    material = {
         "format": FORMAT_VERSION,
         "soil": cfg.soil.model_dump(mode="json"),
         "platforms": [p.model_dump(mode="json") for p in cfg.platforms],
         "reduction": cfg.reduction.model_dump(mode="json"),
     }
+    files = cfg.soil.files()
+    if files:
+        material["files"] = {name: _file_digest(Path(path)) for name, path in files.items()}
+    return material
+
+
+def _file_digest(path: Path) -> str:
+    """SHA-256 (hex) of a file's bytes; ``"missing"`` if it cannot be read."""
+    digest = hashlib.sha256()
+    try:
+        with path.open("rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                digest.update(chunk)
+    except OSError:
+        return "missing"
+    return digest.hexdigest()
 
 
 def cache_key(cfg: SystemConfig) -> str:
@@ -66,7 +83,14 @@ def cached_reduction(cfg: SystemConfig, progress: Progress = None) -> ReducedSoi
     """The reduced soil of ``cfg``: from the cache, or computed (and stored) if absent.
 
     ``progress(stage, fraction)`` is told ``"meshing"``, ``"eigen solution"`` and ``"done"``.
+    A soil given as modes (``soil.kind = "modes"``) is read from its file (design §2.1.1).
     """
+    if cfg.soil.kind == "modes":
+        from rtdst.branch.modes_file import read_modes
+
+        reduced = read_modes(cfg)
+        _tell(progress, "done", 1.0)
+        return reduced
     path = cache_path(cfg)
     if path.exists():
         try:
@@ -97,6 +121,8 @@ def _compute(cfg: SystemConfig, progress: Progress) -> ReducedSoil:
     readouts = {p.name: platform_readout(soil, p) for p in cfg.platforms}
     _tell(progress, "eigen solution", 0.5)
     reduced = reduce_soil(cfg, soil, readouts, progress)
+    if soil.node_grid is None:          # imported matrices: no structured mesh to cut
+        return reduced
     section = mode_section(soil, reduced, np.array([p.x for p in cfg.platforms]))
     return replace(reduced, section=section)
 

@@ -1005,6 +1005,7 @@ def modal_reduction(K: sp.sparray, M: sp.sparray, r_x: np.ndarray,
         "eigen_s": t_eigen - t_start,
         "static_s": t_static - t_eigen,
         "n_candidates": int(sum(p.eig.lam.size for p in pools)),
+        "lowest_eigenvalue": float(min(p.eig.lam.min(initial=np.inf) for p in pools)),
         "eigenmodes": int(lam.size),
         **({"band_hz": band_hz, "flexibility_tolerance": flexibility_tolerance}
            if criterion == "platform" else {}),
@@ -1127,6 +1128,11 @@ def reduce_soil(cfg: SystemConfig, soil: Any, readouts: dict[str, np.ndarray],
         criterion=criterion, platform_loads=loads, band_hz=red.band_hz,
         flexibility_tolerance=red.flexibility_tolerance, solver=red.solver, progress=progress,
     )
+    lowest = basis.info["lowest_eigenvalue"]
+    if not lowest > 1e-12 * float(np.max(basis.omega, initial=0.0)) ** 2:
+        raise ReductionError(f"the soil stiffness is singular or not positive definite (lowest "
+                             f"eigenvalue {lowest:.3g} (rad/s)²): check the boundary and the "
+                             "matrices")
     basis.info["platform_dofs"] = [f"{name} {dof}" for name in readouts for dof in ("u", "φ")]
     phi = basis.shapes
     return ReducedSoil(

@@ -227,7 +227,7 @@ def _prepare_reductions(todo: list[Case], out: Path,
     ready: set[str] = set()
     left = []
     for case in todo:
-        key = cache_key(case.config) if case.config.soil.kind == "fe" else None
+        key = cache_key(case.config) if case.config.soil.kind != "rigid" else None
         if key is not None and key not in ready and key not in failures:
             try:
                 check_soil_size(case.config)

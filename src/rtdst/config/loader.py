@@ -55,7 +55,7 @@ def _layer_problems(cfg: SystemConfig) -> Problems:
     soil = cfg.soil
     total = sum(layer.thickness for layer in soil.layers)
     if soil.kind != "fe":
-        return []                                   # a rigid base needs no layers
+        return []                                   # a rigid base or an imported soil
     if not soil.layers:
         return [("soil.layers", "an FE soil (soil.kind = 'fe') needs at least one "
                  "[[soil.layers]]; a fixed base is soil.kind = 'rigid'")]
@@ -73,6 +73,11 @@ def _platform_problems(cfg: SystemConfig) -> Problems:
     for i, p in enumerate(cfg.platforms):
         if names.count(p.name) > 1 and names.index(p.name) != i:
             problems.append((f"platforms[{i}].name", f"platform name {p.name!r} is used twice"))
+    if soil.kind == "matrices":
+        for i, p in enumerate(cfg.platforms):
+            if p.nodes is None or not (p.nodes.nodes or p.nodes.box):
+                problems.append((f"platforms[{i}].nodes", f"platform {p.name!r} on imported "
+                                 "matrices needs its node set: nodes = [...] or box = [...]"))
     if soil.kind != "fe":
         return problems
     for i, p in enumerate(cfg.platforms):
@@ -107,7 +112,7 @@ def _building_problems(cfg: SystemConfig) -> Problems:
         where = f"buildings[{i}]"
         if bnames.count(b.name) > 1 and bnames.index(b.name) != i:
             problems.append((f"{where}.name", f"building name {b.name!r} is used twice"))
-        if b.platform is None and cfg.soil.kind == "fe":
+        if b.platform is None and cfg.soil.kind != "rigid":
             problems.append(
                 (f"{where}.platform", f"building {b.name!r} needs a platform on an FE soil "
                  "(only a rigid base, soil.kind = 'rigid', takes buildings without one)"))
@@ -158,10 +163,48 @@ def _record_problems(cfg: SystemConfig, base_dir: Path | None) -> Problems:
              f"({', '.join(sorted(known_records()))}) nor an existing file")]
 
 
+def _soil_file_problems(cfg: SystemConfig) -> Problems:
+    """An imported soil names its section and files that exist (design §2.1.1)."""
+    soil = cfg.soil
+    if not soil.imported:
+        return []
+    if getattr(soil, soil.kind) is None:
+        return [(f"soil.{soil.kind}", f"soil.kind = {soil.kind!r} needs a [soil.{soil.kind}] "
+                 "section naming its files")]
+    problems: Problems = []
+    for name, value in soil.files().items():
+        try:
+            exists = Path(value).is_file()
+        except (OSError, ValueError):
+            exists = False
+        if not exists:
+            problems.append((name, f"{value!r} is not an existing file"))
+    return problems
+
+
+def resolve_soil_files(cfg: SystemConfig, base_dir: Path | None) -> SystemConfig:
+    """``cfg`` with an imported soil's relative file names made absolute from ``base_dir``
+    (the configuration file's folder), so that the files are found from anywhere."""
+    soil = cfg.soil
+    section = getattr(soil, soil.kind, None) if soil.imported else None
+    if base_dir is None or section is None:
+        return cfg
+    updates = {}
+    for field in soil.files():
+        key = field.rsplit(".", 1)[1]
+        path = Path(getattr(section, key))
+        if not path.is_absolute():
+            updates[key] = str((base_dir / path).resolve())
+    if not updates:
+        return cfg
+    new_soil = soil.model_copy(update={soil.kind: section.model_copy(update=updates)})
+    return cfg.model_copy(update={"soil": new_soil})
+
+
 def system_problems(cfg: SystemConfig, base_dir: Path | None = None) -> Problems:
     """Cross-field checks of a system; every problem found, as ``(field, reason)``."""
     return [*_layer_problems(cfg), *_platform_problems(cfg), *_building_problems(cfg),
-            *_record_problems(cfg, base_dir)]
+            *_soil_file_problems(cfg), *_record_problems(cfg, base_dir)]
 
 
 def validate(data: dict[str, Any], source: str = "configuration",
@@ -171,6 +214,7 @@ def validate(data: dict[str, Any], source: str = "configuration",
         cfg = SystemConfig.model_validate(data)
     except ValidationError as error:
         raise ConfigError(pydantic_problems(error), source) from None
+    cfg = resolve_soil_files(cfg, base_dir)
     problems = system_problems(cfg, base_dir)
     if problems:
         raise ConfigError(problems, source)

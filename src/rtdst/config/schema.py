@@ -63,13 +63,67 @@ class SoilDamping(_Section):
     frequencies: list[Frequency] = Field(default_factory=list, max_length=2)
 
 
+class NodeSet(_Section):
+    """Nodes of an imported soil (design §2.1.1): by their numbers, or by a box around them.
+
+    ``box`` is ``[x_min, x_max, z_min, z_max]`` in 2-D, ``[x_min, x_max, y_min, y_max, z_min,
+    z_max]`` in 3-D (m); a node is in the set if it is listed or inside the box (edges
+    included).
+    """
+
+    nodes: list[Annotated[int, Field(ge=0)]] = Field(default_factory=list)
+    box: list[Coordinate] | None = None
+
+    @field_validator("box")
+    @classmethod
+    def _box_bounds(cls, value: list[float] | None) -> list[float] | None:
+        if value is None:
+            return value
+        if len(value) not in (4, 6):
+            raise ValueError("a box is [x_min, x_max, z_min, z_max] (2-D) or [x_min, x_max, "
+                             "y_min, y_max, z_min, z_max] (3-D)")
+        if any(lo > hi for lo, hi in zip(value[0::2], value[1::2], strict=True)):
+            raise ValueError("a box gives each axis as min, max (min <= max)")
+        return value
+
+
+class SoilMatrices(_Section):
+    """Soil D as matrices from another program (``soil.kind = "matrices"``, design §2.1.1).
+
+    ``stiffness``, ``mass`` and optional ``damping`` (added to the Rayleigh damping: boundary
+    dashpots; ``soil.damping.ratio = 0`` if it is the whole damping) are Matrix Market
+    (``.mtx``) or Harwell–Boeing (``.hb``, ``.rb``, ``.rsa``) files in SI units (N/m, kg,
+    N s/m). ``nodes`` is a CSV table ``node, x, [y,] z`` (z up, m); ``dofs`` a CSV table
+    ``node, direction`` whose row i is the matrices' row i (an optional first column
+    ``equation``, 1-based, lets several nodes share one equation: tied sides). ``fixed``
+    names nodes whose DOFs are still in the matrices and are to be removed (a fixed base).
+    """
+
+    stiffness: str
+    mass: str
+    damping: str | None = None
+    nodes: str
+    dofs: str
+    fixed: NodeSet | None = None
+
+
+class SoilModesFile(_Section):
+    """Soil D as modes alone (``soil.kind = "modes"``, design §2.1.1): ``file`` (NetCDF
+    ``.nc`` or ``.npz``, as ``rtdst modes --export modes.nc`` writes it)."""
+
+    file: str
+
+
 class Soil(_Section):
     """Foundation soil substructure D (design §2.1).
 
     ``kind = "rigid"`` is a fixed base: no layers and no platforms are needed (design §13.3).
+    ``"matrices"`` and ``"modes"`` bring the soil from another program (design §2.1.1):
+    ``[soil.matrices]`` or ``[soil.modes]`` say where; the block's geometry, layers and
+    boundary are then not used (``width`` is still the thickness of a 2-D model).
     """
 
-    kind: Literal["fe", "rigid"] = "fe"
+    kind: Literal["fe", "rigid", "matrices", "modes"] = "fe"
     dimension: Literal[2, 3] = 3
     length: Length = 30.0
     width: Length = 15.0
@@ -79,6 +133,23 @@ class Soil(_Section):
     mass: Literal["lumped", "consistent"] = "lumped"
     layers: list[Layer] = Field(default_factory=list)
     damping: SoilDamping = Field(default_factory=SoilDamping)
+    matrices: SoilMatrices | None = None
+    modes: SoilModesFile | None = None
+
+    @property
+    def imported(self) -> bool:
+        """Whether the soil comes from files (matrices or modes), not the built-in block."""
+        return self.kind in ("matrices", "modes")
+
+    def files(self) -> dict[str, str]:
+        """The files an imported soil reads, by field name (``soil.matrices.mass``, …)."""
+        section = self.matrices if self.kind == "matrices" else (
+            self.modes if self.kind == "modes" else None)
+        if section is None:
+            return {}
+        names = ("stiffness", "mass", "damping", "nodes", "dofs", "file")
+        return {f"soil.{self.kind}.{n}": getattr(section, n) for n in names
+                if getattr(section, n, None) is not None}
 
 
 class Reduction(_Section):
@@ -119,7 +190,12 @@ class Reduction(_Section):
 
 
 class Platform(_Section):
-    """Rigid bearing platform embedded in the top of the soil (paper §3.3.2)."""
+    """Rigid bearing platform embedded in the top of the soil (paper §3.3.2).
+
+    On an imported soil (``soil.kind = "matrices"``) ``nodes`` gives the platform's nodes
+    (its top surface is read, design §2.1.1) and ``x`` is its centre for the travelling wave;
+    the size and material then are the imported model's.
+    """
 
     name: str
     x: Coordinate
@@ -130,6 +206,7 @@ class Platform(_Section):
     youngs_modulus: Modulus = 3.5e10
     density: Density = 2650.0
     poisson_ratio: Annotated[float, Field(gt=-1.0, lt=0.5)] = 0.2
+    nodes: NodeSet | None = None
 
 
 class Building(_Section):

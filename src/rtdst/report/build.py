@@ -125,13 +125,14 @@ def _case_figures(item: CaseSummary, fig_dir: Path) -> list[FigureEntry]:
 def soil_modes(cases: list[CaseRun], cfg: SystemConfig | None) -> SoilModes | None:
     """The soil modes of ``cfg`` as the runs' files hold them (a case whose reduction is the
     same); the reduction cache only for a system no case ran (design §10.8)."""
-    if cfg is None or cfg.soil.kind != "fe":
+    if cfg is None or cfg.soil.kind == "rigid":
         return None
     from rtdst.branch.cache import cache_key, cached_reduction
 
     key = cache_key(cfg)
     for case in cases:
-        if case.config is None or case.config.soil.kind != "fe" or cache_key(case.config) != key:
+        if (case.config is None or case.config.soil.kind == "rigid"
+                or cache_key(case.config) != key):
             continue
         for ds in case.runs.values():
             modes = SoilModes.from_dataset(ds)

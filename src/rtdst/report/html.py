@@ -121,6 +121,10 @@ def _system(content: ReportContent) -> str:
             ["layer (top down)", "thickness (m)", "E (Pa)", "ρ (kg/m³)", "ν"],
             [[i + 1, f"{la.thickness:g}", f"{la.youngs_modulus:.3g}", f"{la.density:g}",
               f"{la.poisson_ratio:g}"] for i, la in enumerate(soil.layers)]))
+    elif soil.imported:
+        files = ", ".join(f"{esc(k)} = {esc(Path(v).name)}" for k, v in soil.files().items())
+        parts.append(f"<h3>Soil D</h3><p>Imported as {esc(soil.kind)} ({soil.dimension}-D; "
+                     f"{files}), Rayleigh ζ = {soil.damping.ratio:g}.</p>\n")
     else:
         parts.append("<h3>Base</h3><p>Rigid base (no soil substructure).</p>\n")
     if cfg.platforms:

@@ -38,27 +38,31 @@ class SoilFE:
 
     ``K`` includes the springs of a viscoelastic boundary, ``C_boundary`` its (or the viscous
     boundary's) dashpots. ``K_full`` and ``M_full`` are the unconstrained elastic stiffness and
-    mass (no boundary conditions, no springs) on all ``n_nodes * dim`` nodal DOFs.
+    mass (no boundary conditions, no springs) on all ``n_nodes * dim`` nodal DOFs. A soil
+    imported as matrices (design §2.1.1) has neither, nor a mesh: its nodal mass rows are those
+    of ``M`` shared equally among the nodes of a tied equation.
     """
 
     dimension: int
-    mesh: Mesh
     node_coords: np.ndarray
-    grid: tuple[np.ndarray, ...]
-    node_grid: np.ndarray
     length: float
     width: float
     depth: float
-    element_lambda: np.ndarray
-    element_mu: np.ndarray
-    element_density: np.ndarray
     K: sp.csr_array
     M: sp.csr_array
     C_boundary: sp.csr_array
     P: sp.csr_array
-    K_full: sp.csr_array
-    M_full: sp.csr_array
     x_influence: np.ndarray
+    K_full: sp.csr_array | None = None
+    M_full: sp.csr_array | None = None
+    mesh: Mesh | None = None
+    grid: tuple[np.ndarray, ...] | None = None
+    node_grid: np.ndarray | None = None
+    element_lambda: np.ndarray | None = None
+    element_mu: np.ndarray | None = None
+    element_density: np.ndarray | None = None
+    #: the imported model's node numbers (``None``: the built-in block, numbered from 0)
+    node_ids: np.ndarray | None = None
 
     @property
     def n_dofs(self) -> int:
@@ -87,6 +91,12 @@ class SoilFE:
         (design §2.6, paper Eq. 13).
         """
         weights = np.asarray(weights, dtype=float)
+        if self.M_full is None:
+            w = weights.reshape(self.n_nodes, -1)
+            rw = np.zeros((self.n_nodes * self.dimension, w.shape[1]))
+            rw[0::self.dimension] = w
+            out = self.M @ (self._share()[:, None] * (self.P.T @ rw))
+            return np.asarray(out).reshape(self.n_dofs, *weights.shape[1:])
         mr = self.M_full[:, 0::self.dimension] @ weights
         return np.asarray(self.P.T @ mr)
 
@@ -96,10 +106,26 @@ class SoilFE:
         ``nodal_load_matrix(w).T @ Φ == w.T @ mass_x_rows(Φ)`` for any weights ``w``, so modal
         loads can be cached per node.
         """
+        if self.M_full is None:
+            mphi = self.M @ phi
+            share = self._share().reshape(-1, *([1] * (np.ndim(phi) - 1)))
+            return np.asarray(self.P @ (share * mphi))[0::self.dimension]
         return np.asarray(self.M_full @ (self.P @ phi))[0::self.dimension]
 
+    def _share(self) -> np.ndarray:
+        """``1 / (nodal DOFs of each free DOF)``: a tied equation's mass split among its nodes."""
+        return 1.0 / np.asarray(self.P.sum(axis=0)).ravel()
+
     def top_nodes_of(self, platform: Platform) -> np.ndarray:
-        """Node indices on the top surface of ``platform`` (``z = H``, footprint incl. edges)."""
+        """Node indices on the top surface of ``platform`` (``z = H``, footprint incl. edges).
+
+        A platform given by its node set (an imported soil, design §2.1.1): the set's nodes at
+        its highest level.
+        """
+        if platform.nodes is not None:
+            from rtdst.substructures.imported import platform_top_nodes
+
+            return platform_top_nodes(self, platform)
         tol = _tolerance(self.length, self.width, self.depth)
         xyz = self.node_coords
         mask = np.abs(xyz[:, -1] - self.depth) <= tol
@@ -111,7 +137,16 @@ class SoilFE:
 
 
 def build_soil(cfg: SystemConfig, progress: Progress = None) -> SoilFE:
-    """Mesh and assemble the soil D of ``cfg`` (design §2.1); ``progress(message, fraction)``."""
+    """Mesh and assemble the soil D of ``cfg`` (design §2.1); ``progress(message, fraction)``.
+
+    ``soil.kind = "matrices"`` reads the matrices instead (design §2.1.1).
+    """
+    if cfg.soil.kind == "matrices":
+        from rtdst.substructures.imported import read_matrices
+
+        return read_matrices(cfg, progress)
+    if cfg.soil.kind != "fe":
+        raise ValueError(f"soil.kind = {cfg.soil.kind!r} has no soil matrices to build")
     soil = cfg.soil
     dim = soil.dimension
     report = progress or (lambda message, fraction: None)
