@@ -73,11 +73,12 @@ def _platform_problems(cfg: SystemConfig) -> Problems:
     for i, p in enumerate(cfg.platforms):
         if names.count(p.name) > 1 and names.index(p.name) != i:
             problems.append((f"platforms[{i}].name", f"platform name {p.name!r} is used twice"))
-    if soil.kind == "matrices":
+    if soil.kind in ("matrices", "mesh"):
         for i, p in enumerate(cfg.platforms):
-            if p.nodes is None or not (p.nodes.nodes or p.nodes.box):
-                problems.append((f"platforms[{i}].nodes", f"platform {p.name!r} on imported "
-                                 "matrices needs its node set: nodes = [...] or box = [...]"))
+            if p.nodes is None or not (p.nodes.nodes or p.nodes.box or p.nodes.group):
+                problems.append((f"platforms[{i}].nodes", f"platform {p.name!r} on an imported "
+                                 f"{soil.kind} needs its node set: nodes = [...], box = [...]"
+                                 " or group = \"name\""))
     if soil.kind != "fe":
         return problems
     for i, p in enumerate(cfg.platforms):

@@ -67,12 +67,13 @@ class NodeSet(_Section):
     """Nodes of an imported soil (design §2.1.1): by their numbers, or by a box around them.
 
     ``box`` is ``[x_min, x_max, z_min, z_max]`` in 2-D, ``[x_min, x_max, y_min, y_max, z_min,
-    z_max]`` in 3-D (m); a node is in the set if it is listed or inside the box (edges
-    included).
+    z_max]`` in 3-D (m); ``group`` a physical group of a mesh (its elements' nodes); a node is
+    in the set if it is listed, inside the box (edges included) or in the group.
     """
 
     nodes: list[Annotated[int, Field(ge=0)]] = Field(default_factory=list)
     box: list[Coordinate] | None = None
+    group: str | None = None
 
     @field_validator("box")
     @classmethod
@@ -107,6 +108,29 @@ class SoilMatrices(_Section):
     fixed: NodeSet | None = None
 
 
+Boundary = Literal["free", "fixed", "tied", "viscous", "viscoelastic"]
+
+
+class MeshMaterial(_Section):
+    """An isotropic material of a physical group of the soil mesh."""
+
+    youngs_modulus: Modulus
+    density: Density
+    poisson_ratio: Annotated[float, Field(gt=-1.0, lt=0.5)] = 0.3
+
+
+class SoilMesh(_Section):
+    """Soil D as a mesh (``soil.kind = "mesh"``, design §2.1.1): a gmsh ``.msh`` (or any
+    file meshio reads) whose physical groups name the materials of its elements
+    (``materials``: every element in exactly one) and the boundaries (``boundaries``: lines
+    in 2-D, faces in 3-D, each one of the block's five kinds; unnamed faces are free).
+    2-D meshes lie in the x–y plane with y up (read as x, z)."""
+
+    file: str
+    materials: dict[str, MeshMaterial] = Field(min_length=1)
+    boundaries: dict[str, Boundary] = Field(default_factory=dict)
+
+
 class SoilModesFile(_Section):
     """Soil D as modes alone (``soil.kind = "modes"``, design §2.1.1): ``file`` (NetCDF
     ``.nc`` or ``.npz``, as ``rtdst modes --export modes.nc`` writes it)."""
@@ -118,33 +142,34 @@ class Soil(_Section):
     """Foundation soil substructure D (design §2.1).
 
     ``kind = "rigid"`` is a fixed base: no layers and no platforms are needed (design §13.3).
-    ``"matrices"`` and ``"modes"`` bring the soil from another program (design §2.1.1):
-    ``[soil.matrices]`` or ``[soil.modes]`` say where; the block's geometry, layers and
-    boundary are then not used (``width`` is still the thickness of a 2-D model).
+    ``"matrices"``, ``"mesh"`` and ``"modes"`` bring the soil from another program (design
+    §2.1.1): ``[soil.matrices]``, ``[soil.mesh]`` or ``[soil.modes]`` say where; the block's
+    geometry, layers and boundary are then not used (``width`` is still the thickness of a
+    2-D model, ``mass`` the mass of a mesh).
     """
 
-    kind: Literal["fe", "rigid", "matrices", "modes"] = "fe"
+    kind: Literal["fe", "rigid", "matrices", "mesh", "modes"] = "fe"
     dimension: Literal[2, 3] = 3
     length: Length = 30.0
     width: Length = 15.0
     depth: Length = 15.0
     element_size: Length = 1.0
-    lateral_boundary: Literal["free", "fixed", "tied", "viscous", "viscoelastic"] = "viscoelastic"
+    lateral_boundary: Boundary = "viscoelastic"
     mass: Literal["lumped", "consistent"] = "lumped"
     layers: list[Layer] = Field(default_factory=list)
     damping: SoilDamping = Field(default_factory=SoilDamping)
     matrices: SoilMatrices | None = None
+    mesh: SoilMesh | None = None
     modes: SoilModesFile | None = None
 
     @property
     def imported(self) -> bool:
-        """Whether the soil comes from files (matrices or modes), not the built-in block."""
-        return self.kind in ("matrices", "modes")
+        """Whether the soil comes from files (matrices, mesh, modes), not the built-in block."""
+        return self.kind in ("matrices", "mesh", "modes")
 
     def files(self) -> dict[str, str]:
         """The files an imported soil reads, by field name (``soil.matrices.mass``, …)."""
-        section = self.matrices if self.kind == "matrices" else (
-            self.modes if self.kind == "modes" else None)
+        section = getattr(self, self.kind) if self.imported else None
         if section is None:
             return {}
         names = ("stiffness", "mass", "damping", "nodes", "dofs", "file")

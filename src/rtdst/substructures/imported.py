@@ -170,8 +170,8 @@ def _check_symmetric(a: sp.csr_array, what: str) -> sp.csr_array:
 
 
 def node_set(soil_coords: np.ndarray, ids: np.ndarray | None, platform: Platform,
-             where: str) -> np.ndarray:
-    """Indices of the nodes in ``platform.nodes`` (listed or inside its box)."""
+             where: str, groups: dict[str, np.ndarray] | None = None) -> np.ndarray:
+    """Indices of the nodes in ``platform.nodes`` (listed, inside its box or in its group)."""
     ns = platform.nodes
     dim = soil_coords.shape[1]
     mask = np.zeros(soil_coords.shape[0], dtype=bool)
@@ -189,6 +189,12 @@ def node_set(soil_coords: np.ndarray, ids: np.ndarray | None, platform: Platform
         tol = 1e-9 * max(float(np.ptp(soil_coords, axis=0).max()), 1.0)
         lo, hi = np.array(ns.box[0::2]), np.array(ns.box[1::2])
         mask |= np.all((soil_coords >= lo - tol) & (soil_coords <= hi + tol), axis=1)
+    if ns.group is not None:
+        if not groups or ns.group not in groups:
+            known = ", ".join(sorted(groups or {})) or "none"
+            raise SoilImportError(f"{where}: the mesh has no physical group {ns.group!r} "
+                                  f"(it has {known})")
+        mask[groups[ns.group]] = True
     found = np.flatnonzero(mask)
     if found.size == 0:
         raise SoilImportError(f"{where}: no node of the soil model is in the node set")
@@ -200,7 +206,7 @@ def platform_top_nodes(soil: SoilFE, platform: Platform) -> np.ndarray:
     no node of the model stands above them within their footprint."""
     coords = soil.node_coords
     where = f"platform {platform.name!r} (nodes)"
-    nodes = node_set(coords, soil.node_ids, platform, where)
+    nodes = node_set(coords, soil.node_ids, platform, where, soil.node_groups)
     tol = 1e-6 * max(float(np.ptp(coords, axis=0).max()), 1.0)
     top_z = float(coords[nodes, -1].max())
     top = nodes[coords[nodes, -1] >= top_z - tol]

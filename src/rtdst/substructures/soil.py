@@ -63,6 +63,8 @@ class SoilFE:
     element_density: np.ndarray | None = None
     #: the imported model's node numbers (``None``: the built-in block, numbered from 0)
     node_ids: np.ndarray | None = None
+    #: a mesh's physical groups: the nodes of each (design §2.1.1)
+    node_groups: dict[str, np.ndarray] | None = None
 
     @property
     def n_dofs(self) -> int:
@@ -145,6 +147,10 @@ def build_soil(cfg: SystemConfig, progress: Progress = None) -> SoilFE:
         from rtdst.substructures.imported import read_matrices
 
         return read_matrices(cfg, progress)
+    if cfg.soil.kind == "mesh":
+        from rtdst.substructures.mesh_soil import read_mesh
+
+        return read_mesh(cfg, progress)
     if cfg.soil.kind != "fe":
         raise ValueError(f"soil.kind = {cfg.soil.kind!r} has no soil matrices to build")
     soil = cfg.soil
