@@ -107,3 +107,22 @@ def test_sloping_bedrock_site(tmp_path, monkeypatch) -> None:
     rows = json.loads((tmp_path / "modes.json").read_text())["modes"]
     assert min(r["frequency_hz"] for r in rows if not r["static"]) == pytest.approx(f1)
     assert (tmp_path / "report" / "index.html").is_file()
+
+
+@pytest.mark.parametrize("side", ["free", "fixed", "tied", "viscous"])
+def test_gmsh_block_boundaries(tmp_path, side) -> None:
+    """Each of the other boundary kinds on the gmsh block gives the block's soil: the same
+    lowest 8 eigenvalues of (K, M) (to 1e-9) and the same total dashpot (trace of C)."""
+    import scipy.linalg as la
+
+    from gmsh_sites import block_msh
+
+    cfg = _small(**{"soil.lateral_boundary": side, "soil.element_size": 2.0})
+    fe = build_soil(cfg)
+    mesh = build_soil(with_overrides(cfg, block_msh(cfg, tmp_path / "block.msh")))
+    assert mesh.n_dofs == fe.n_dofs
+    eig = [la.eigh(s.K.toarray(), s.M.toarray(), eigvals_only=True, subset_by_index=[0, 7])
+           for s in (fe, mesh)]
+    np.testing.assert_allclose(eig[1], eig[0], rtol=1e-9)
+    assert mesh.C_boundary.diagonal().sum() == pytest.approx(fe.C_boundary.diagonal().sum(),
+                                                             rel=1e-12, abs=0)

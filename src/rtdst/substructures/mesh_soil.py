@@ -41,6 +41,7 @@ from rtdst.substructures.soil import (
     SoilFE,
     _assemble,
     _symmetric,
+    expansion_of,
     lame,
 )
 
@@ -203,13 +204,7 @@ def _expansion(coords: np.ndarray, facets: dict[str, np.ndarray], kinds: dict[st
                                       "sides' meshes must match)")
             master[far] = master[near[idx]]
         master = master[master]
-    master_dof = (master[:, None] * dim + np.arange(dim)).ravel()
-    active = np.repeat(~fixed, dim)
-    free = np.unique(master_dof[active])
-    rows = np.flatnonzero(active)
-    cols = np.searchsorted(free, master_dof[active])
-    P = sp.csr_array((np.ones(rows.size), (rows, cols)), shape=(n * dim, free.size))
-    return P, free
+    return expansion_of(master, fixed, dim)
 
 
 def _springs_dashpots(cfg: SystemConfig, coords: np.ndarray, elements: np.ndarray,

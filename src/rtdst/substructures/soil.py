@@ -335,6 +335,14 @@ def _expansion(cfg: SystemConfig, node_grid: np.ndarray,
         for axis in range(dim - 1):
             wrapped[:, axis] %= shape[axis] - 1
         master = lookup[tuple(wrapped.T)]
+    return expansion_of(master, fixed, dim)
+
+
+def expansion_of(master: np.ndarray, fixed: np.ndarray, dim: int
+                 ) -> tuple[sp.csr_array, np.ndarray]:
+    """``P`` and the free nodal DOFs when node ``i`` takes the DOFs of node ``master[i]``
+    (itself unless tied) and the ``fixed`` nodes have none."""
+    n_nodes = master.size
     master_dof = (master[:, None] * dim + np.arange(dim)).ravel()
     active = np.repeat(~fixed, dim)
     free = np.unique(master_dof[active])
