@@ -19,7 +19,7 @@ import scipy.sparse as sp
 import rtdst
 from rtdst.branch.cache import cached_reduction
 from rtdst.branch.modes_file import ModesFileError, write_modes
-from rtdst.config import ConfigError, load_config, paper_config, with_overrides
+from rtdst.config import ConfigError, SystemConfig, load_config, paper_config, with_overrides
 from rtdst.results import response
 from rtdst.substructures.imported import SoilImportError, read_matrices, write_matrices
 from rtdst.substructures.soil import build_soil
@@ -29,7 +29,7 @@ pytestmark = pytest.mark.usefixtures("private_cache")
 RESPONSES = ("top_displacement", "top_acceleration", "base_shear")
 
 
-def _small(dim: int = 2, **more) -> rtdst.SystemConfig:
+def _small(dim: int = 2, **more) -> SystemConfig:
     """The paper's system, coarse and short: 2-D (or 3-D) soil, 2 s of El Centro."""
     updates = {"soil.dimension": dim, "ground_motion.duration": 2.0, "analysis.rate_hz": 256.0}
     if dim == 3:
@@ -55,7 +55,7 @@ def _same_run(cfg, other) -> None:
 
 
 @pytest.fixture(scope="module")
-def exported(tmp_path_factory) -> tuple[rtdst.SystemConfig, Path]:
+def exported(tmp_path_factory) -> tuple[SystemConfig, Path]:
     cfg = _small()
     folder = tmp_path_factory.mktemp("export")
     fe = build_soil(cfg)
@@ -130,7 +130,7 @@ def test_modes_from_shapes_at_platform_nodes(tmp_path) -> None:
 
 
 @pytest.fixture
-def files(tmp_path) -> tuple[rtdst.SystemConfig, Path]:
+def files(tmp_path) -> tuple[SystemConfig, Path]:
     cfg = _small()
     write_matrices(build_soil(cfg), cfg, tmp_path / "soil.mtx")
     return load_config(tmp_path / "soil.toml"), tmp_path
@@ -275,3 +275,14 @@ def test_command_line_round_trip(tmp_path, monkeypatch) -> None:
     assert runner.invoke(app, ["modes", "k.toml", "--show", "1"]).exit_code == 0
     wrong = runner.invoke(app, ["init", "--soil", "ansys", "x.toml"])
     assert wrong.exit_code == 2 and "choose one of" in wrong.output
+
+
+def test_mesh_template_is_valid_but_for_its_file(tmp_path) -> None:
+    """`rtdst init --soil mesh` writes a configuration whose only problem is the mesh file
+    it names, which the user makes (the example soil_from_mesh.py shows how)."""
+    from rtdst.config import loads_config
+    from rtdst.config.templates import soil_template
+
+    with pytest.raises(ConfigError) as info:
+        loads_config(soil_template("mesh"), "template", tmp_path)
+    assert [f for f, _ in info.value.problems] == ["soil.mesh.file"]

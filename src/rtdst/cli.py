@@ -152,7 +152,7 @@ def _check_outputs(outputs: dict[str, Path | None], inputs: list[Path], force: b
 def init(
     path: Annotated[Path, typer.Argument(help="File to write, e.g. paper.toml")],
     soil: Annotated[str | None, typer.Option(
-        help="A soil from outside instead of the block: matrices | modes.")] = None,
+        help="A soil from outside instead of the block: matrices | mesh | modes.")] = None,
     force: Annotated[bool, typer.Option(help="Overwrite an existing file.")] = False,
 ) -> None:
     """Write the paper's system, with this project's defaults, as a commented TOML file."""

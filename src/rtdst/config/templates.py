@@ -29,6 +29,28 @@ dofs = "soil_dofs.csv"            # CSV: node,direction (row i = matrix row i), 
 ratio = 0.05                      # Rayleigh damping ratio of the soil
 frequencies = []                  # [] = first and highest retained soil mode
 ''',
+    "mesh": '''[soil]
+kind = "mesh"                     # a mesh: gmsh .msh or any format meshio reads
+dimension = 2                     # 2 = plane strain quad4/tri3 in the x-y plane, y up;
+                                  # 3 = hex8/tet4 (x, y, z), z up
+width = 15.0                      # thickness of a 2-D model, m
+mass = "lumped"                   # or "consistent"
+
+[soil.mesh]
+file = "site.msh"                 # path relative to this file
+# every element's physical group named here, with its material (SI: Pa, kg/m3)
+materials.clay = { youngs_modulus = 2.1e8, density = 1730.0, poisson_ratio = 0.3 }
+materials.sand = { youngs_modulus = 3.6e8, density = 1950.0, poisson_ratio = 0.3 }
+materials.P1 = { youngs_modulus = 3.5e10, density = 2650.0, poisson_ratio = 0.2 }
+materials.P2 = { youngs_modulus = 3.5e10, density = 2650.0, poisson_ratio = 0.2 }
+# boundary lines (2-D) or faces (3-D) by physical group: free, fixed, tied, viscous or
+# viscoelastic (design 2.1); faces not named are free (the surface)
+boundaries = { bottom = "fixed", left = "viscoelastic", right = "viscoelastic" }
+
+[soil.damping]
+ratio = 0.05                      # Rayleigh damping ratio of the soil
+frequencies = []                  # [] = first and highest retained soil mode
+''',
     "modes": '''[soil]
 kind = "modes"                    # the soil as modes alone, from a modal analysis elsewhere
 dimension = 2
@@ -66,6 +88,24 @@ nodes = { box = [16.9, 19.1, 14.6, 15.0] }
 
 '''
 
+_MESH_PLATFORMS = '''# Platforms: x is the centre along the excitation (the travelling wave); the
+# nodes are a physical group of the mesh (or nodes = [...], box = [...]). Their top nodes, which
+# must lie at the surface, give the platform's translation and rocking (paper Eq. 4-6);
+# thickness places the centre the viscoelastic boundary's R is measured from.
+[[platforms]]
+name = "P1"
+x = 12.0
+thickness = 0.4
+nodes = { group = "P1" }
+
+[[platforms]]
+name = "P2"
+x = 18.0
+thickness = 0.4
+nodes = { group = "P2" }
+
+'''
+
 KINDS = tuple(_SOIL)
 
 
@@ -78,7 +118,7 @@ def soil_template(kind: str) -> str:
     _, rest = rest.split("[reduction]\n", 1)
     reduction, rest = rest.split("# [paper] 2.2 x 2.2", 1)
     _, buildings = rest.split("# Buildings:", 1)
-    platforms = _PLATFORMS if kind != "modes" else (
+    platforms = _MESH_PLATFORMS if kind == "mesh" else _PLATFORMS if kind != "modes" else (
         "# Platforms: named as in the modes file; x is the centre along the excitation.\n"
         '[[platforms]]\nname = "P1"\nx = 12.0\n\n[[platforms]]\nname = "P2"\nx = 18.0\n\n')
     title = head.replace('title = "He & Jiang soil-adjacent-structure system (paper)"',
