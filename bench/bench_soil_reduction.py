@@ -12,6 +12,14 @@ resident memory (``ru_maxrss``, which counts the sparse factorisation's native m
 solver (the one before design §13.2) on the cases of at most 40 k DOFs and checks that both
 keep the same modes (frequencies within 0.1 %). The machine is shared: each case records the
 load average and a bare CPU baseline (a fixed dense product timed just before it).
+
+``--imported DOFS`` (design §2.1.1) instead sizes the paper's soil (``--dim``, default 2) to
+about DOFS free DOFs, reduces it as the built-in block, writes it with ``rtdst modes --export``
+(``--format mtx`` or ``hb``) and reduces the files as ``soil.kind = "matrices"``, each in its
+own process: time and peak memory of both, and whether they keep the same modes; figures in
+``bench/results/soil_import.json`` by default.
+
+    .venv/bin/python bench/bench_soil_reduction.py --imported 200000
 """
 
 from __future__ import annotations
@@ -91,6 +99,85 @@ def same_modes(a: dict[str, object], b: dict[str, object], rtol: float = 1e-3) -
     return fa.size == fb.size and bool(np.all(np.abs(fa - fb) <= rtol * fb))
 
 
+def _sized_config(dofs: int, dim: int):
+    """The paper's system (participation criterion) in ``dim``-D with about ``dofs`` DOFs."""
+    from rtdst.config import paper_config, with_overrides
+    from rtdst.config.sizes import soil_dofs
+
+    cfg = with_overrides(paper_config(), {"soil.dimension": dim,
+                                          "reduction.criterion": "participation"})
+    lo, hi = 0.01, 2.0
+    for _ in range(40):                         # bisection on the element size
+        h = (lo * hi) ** 0.5
+        n = soil_dofs(with_overrides(cfg, {"soil.element_size": h}))
+        lo, hi = (h, hi) if n > dofs else (lo, h)
+    return with_overrides(cfg, {"soil.element_size": hi})
+
+
+def import_case(role: str, dofs: int, dim: int, folder: Path, fmt: str) -> dict[str, object]:
+    """``builtin``: mesh, assemble and reduce; ``export``: write the files; ``imported``: read
+    the files and reduce (in a child process: its own peak memory)."""
+    from rtdst.branch.reduce import reduce_soil
+    from rtdst.config import load_config
+    from rtdst.substructures.imported import write_matrices
+    from rtdst.substructures.platform import platform_readout
+    from rtdst.substructures.soil import build_soil
+
+    base = baseline_s()
+    cfg = _sized_config(dofs, dim)
+    if role == "imported":
+        cfg = load_config(folder / "soil.toml")
+    t0 = time.perf_counter()
+    soil = build_soil(cfg)
+    t_built = time.perf_counter()
+    if role == "export":
+        files = write_matrices(soil, cfg, folder / f"soil.{fmt}")
+        return {"files_mb": sum(f.stat().st_size for f in files) / 1e6,
+                "seconds": time.perf_counter() - t_built}
+    readouts = {p.name: platform_readout(soil, p) for p in cfg.platforms}
+    reduced = reduce_soil(cfg, soil, readouts)
+    t_reduced = time.perf_counter()
+    return {
+        "role": role, "free_dofs": int(soil.n_dofs), "modes": reduced.n_modes,
+        "element_size": cfg.soil.element_size, "symmetry": reduced.info["symmetry"],
+        "frequencies_hz": [float(f) for f in reduced.frequencies_hz],
+        "seconds": {"read" if role == "imported" else "mesh_and_assembly": t_built - t0,
+                    "reduction": t_reduced - t_built, "total": t_reduced - t0},
+        "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
+        "baseline_s": base, "load_average": machine()["load_average"],
+    }
+
+
+def run_import(dofs: int, dim: int, fmt: str, path: Path) -> int:
+    """The ``--imported`` comparison (module docstring); writes ``path``."""
+    import tempfile
+
+    rows = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for role in ("builtin", "export", "imported"):
+            out = subprocess.run([sys.executable, __file__, "--import-child", role, str(dofs),
+                                  str(dim), tmp, fmt], capture_output=True, text=True,
+                                 check=True)
+            rows[role] = json.loads(out.stdout.strip().splitlines()[-1])
+    a, b = rows["builtin"], rows["imported"]
+    same = same_modes(a, b, rtol=1e-10)
+    for row in (a, b):
+        sec = row["seconds"]
+        print(f"{row['role']:>9}: {row['free_dofs']} DOFs ({dim}-D, h = "
+              f"{row['element_size']:.4f} m), {row['modes']} modes; "
+              + ", ".join(f"{k} {v:.2f} s" for k, v in sec.items())
+              + f"; peak {row['peak_rss_gb']:.2f} GB (baseline {row['baseline_s']:.3f} s, "
+              f"load {row['load_average'][0]:.1f})")
+    print(f"files ({fmt}): {rows['export']['files_mb']:.0f} MB written in "
+          f"{rows['export']['seconds']:.1f} s; same kept modes (1e-10): {same}")
+    write_json({"imported": {"format": fmt, "dimension": dim, "builtin": a, "imported": b,
+                             "export": rows["export"], "same_modes": same,
+                             "time_ratio": b["seconds"]["total"] / a["seconds"]["total"],
+                             "memory_ratio": b["peak_rss_gb"] / a["peak_rss_gb"]},
+                "machine": machine()}, path)
+    return 0 if same else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=float, nargs="+", default=[1.0, 0.75, 0.5])
@@ -102,7 +189,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", choices=("sym", "asym"), default=None)
     parser.add_argument("--json", type=Path, default=None, help="write the figures here")
     parser.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
+    parser.add_argument("--imported", type=int, default=None, metavar="DOFS",
+                        help="compare an imported model of about DOFS DOFs with the block")
+    parser.add_argument("--dim", type=int, default=2, choices=(2, 3))
+    parser.add_argument("--format", default="mtx", choices=("mtx", "hb"))
+    parser.add_argument("--import-child", nargs=5, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.import_child:
+        role, dofs, dim, folder, fmt = args.import_child
+        print(json.dumps(import_case(role, int(dofs), int(dim), Path(folder), fmt)))
+        return 0
+    if args.imported is not None:
+        return run_import(args.imported, args.dim, args.format,
+                          args.json or Path(__file__).parent / "results" / "soil_import.json")
     if args.child:
         size, sym, solver, criterion = args.child
         print(json.dumps(case(float(size), sym == "sym", solver, criterion)))

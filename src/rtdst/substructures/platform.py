@@ -23,7 +23,8 @@ def platform_readout(soil: SoilFE, platform: Platform) -> np.ndarray:
     mean node abscissa, equals the platform centre ``x_c`` on the grid of
     :func:`~rtdst.substructures.soil.grid_lines` (platform edges are grid lines, uniformly
     subdivided) and makes ``φ_c`` insensitive to a vertical translation. Rows are in free-DOF
-    space (the nodal readout times ``P``).
+    space (the nodal readout times ``P``). On an imported soil the top nodes are the highest of
+    the platform's node set (design §2.1.1); the same formula then holds for any spacing.
     """
     nodes = soil.top_nodes_of(platform)
     x = soil.node_coords[nodes, 0]
