@@ -286,3 +286,16 @@ def test_mesh_template_is_valid_but_for_its_file(tmp_path) -> None:
     with pytest.raises(ConfigError) as info:
         loads_config(soil_template("mesh"), "template", tmp_path)
     assert [f for f, _ in info.value.problems] == ["soil.mesh.file"]
+
+
+def test_full_order_imported_matrices(tmp_path) -> None:
+    """`simulate --full-order` on imported matrices (the unreduced reference of the
+    reduction error) is the block's: the loads and readouts of the import are exact."""
+    cfg = _small(**{"soil.element_size": 2.0})
+    write_matrices(build_soil(cfg), cfg, tmp_path / "soil.mtx")
+    other = load_config(tmp_path / "soil.toml")
+    a = rtdst.simulate(rtdst.build(cfg, "full"))
+    b = rtdst.simulate(rtdst.build(other, "full"))
+    for name in ("S1", "S2"):
+        x, y = (np.asarray(response(d, name, "top_displacement")) for d in (a, b))
+        assert np.abs(y - x).max() <= 1e-9 * np.abs(x).max()
