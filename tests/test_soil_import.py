@@ -77,6 +77,7 @@ def test_matrices_round_trip_2d(exported, tmp_path, suffix) -> None:
     _same_run(cfg, other)
 
 
+@pytest.mark.slow
 def test_matrices_round_trip_3d(tmp_path) -> None:
     cfg = _small(3)
     write_matrices(build_soil(cfg), cfg, tmp_path / "soil.mtx")

@@ -70,6 +70,7 @@ def _first_frequency(cfg) -> float:
     return float(red.frequencies_hz[~red.is_static].min())
 
 
+@pytest.mark.slow
 def test_sloping_bedrock_site(tmp_path, monkeypatch) -> None:
     """An irregular site — bedrock sloping from 10 m below the surface to 15 m across the
     model, triangles — runs modes → simulate → test --no-realtime → report, and its first
