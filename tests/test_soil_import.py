@@ -300,3 +300,26 @@ def test_full_order_imported_matrices(tmp_path) -> None:
     for name in ("S1", "S2"):
         x, y = (np.asarray(response(d, name, "top_displacement")) for d in (a, b))
         assert np.abs(y - x).max() <= 1e-9 * np.abs(x).max()
+
+
+@pytest.mark.parametrize("solver", ["pardiso", "superlu"])
+def test_indefinite_stiffness_with_a_positive_diagonal(files, monkeypatch, solver) -> None:
+    """``K − 2000 M`` (the spectrum shifted below its first mode, ω₁² ≈ 990 (rad/s)², the
+    diagonal still positive): refused in one line by the reduction, whichever sparse solver
+    finds it (PARDISO's failed Cholesky, or SuperLU and then a negative eigenvalue)."""
+    import sys
+
+    from rtdst.branch.reduce import ReductionError
+
+    if solver == "superlu":
+        monkeypatch.setitem(sys.modules, "pypardiso", None)
+    else:
+        pytest.importorskip("pypardiso")
+    cfg, folder = files
+    k = sio.mmread(folder / "soil_stiffness.mtx").tocsr()
+    m = sio.mmread(folder / "soil_mass.mtx").tocsr()
+    sio.mmwrite(folder / "shifted.mtx", k - 2000.0 * m, symmetry="symmetric")
+    bad = with_overrides(cfg, {"soil.matrices.stiffness": str(folder / "shifted.mtx")})
+    with pytest.raises(ReductionError, match="not positive definite") as info:
+        cached_reduction(bad)
+    _one_line(info.value)

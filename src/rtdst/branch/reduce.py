@@ -429,6 +429,7 @@ class _Krylov:
         self.max_size = min(max(2 * max_candidates, 200), self.n)
         self.start = np.asarray(start, dtype=float).reshape(self.n, -1)
         self.lam = np.zeros(0)
+        self.indefinite = False
         self._S = np.zeros((0, 0))
         self.top = 0.0
         self._full = False              # no more vectors: the size limit ...
@@ -531,6 +532,8 @@ class _Krylov:
         res = np.linalg.norm(self._R @ S[-self._last:, :], axis=0) if self._R.size else \
             np.zeros(mu.size)
         ok = (mu > 0) & (res <= _RITZ_RTOL * np.abs(mu))
+        # a converged negative Ritz value: K − σ M is not positive definite
+        self.indefinite = bool(np.any((mu < 0) & (res <= _RITZ_RTOL * np.abs(mu))))
         if self._invariant:                             # an invariant subspace: all exact
             ok = mu > 0
         sigma = self.factorised().sigma             # the operator is (K − σ M)⁻¹ M
@@ -943,6 +946,11 @@ def modal_reduction(K: sp.sparray, M: sp.sparray, r_x: np.ndarray,
             eig.grow(eig.lam.size + max(_KRYLOV_STEP, eig.size // 10) if krylov else pool)
             _tell(progress, f"{_describe(eig)}; candidates wanted: {pool}", 0.5)
             continue
+        if getattr(eig, "indefinite", False) or (
+                eig.lam.size and eig.lam.min() < -1e-8 * np.abs(eig.lam).max()):
+            raise ReductionError("the soil stiffness is not positive definite (a negative "
+                                 "eigenvalue of K φ = λ M φ): check the boundary and the "
+                                 "matrices")
         ratio = _ratio(eig, r_sub)[: min(pool, known)]
         chosen = select_modes(ratio, target, modes)
         if chosen is not None:
@@ -1120,14 +1128,23 @@ def reduce_soil(cfg: SystemConfig, soil: Any, readouts: dict[str, np.ndarray],
     red = cfg.reduction
     loads = np.hstack([_dense(t).T for t in readouts.values()]) if readouts else None
     criterion = red.criterion if loads is not None else "participation"
-    basis = modal_reduction(
-        soil.K, soil.M, np.asarray(soil.x_influence, dtype=float), _boundary(soil),
-        target=red.target_participation, modes=red.modes, max_candidates=red.max_candidates,
-        damping_ratio=cfg.soil.damping.ratio, damping_frequencies=cfg.soil.damping.frequencies,
-        static_loads=loads if red.corrected else None, layout=soil_layout(soil),
-        criterion=criterion, platform_loads=loads, band_hz=red.band_hz,
-        flexibility_tolerance=red.flexibility_tolerance, solver=red.solver, progress=progress,
-    )
+    try:
+        basis = modal_reduction(
+            soil.K, soil.M, np.asarray(soil.x_influence, dtype=float), _boundary(soil),
+            target=red.target_participation, modes=red.modes,
+            max_candidates=red.max_candidates, damping_ratio=cfg.soil.damping.ratio,
+            damping_frequencies=cfg.soil.damping.frequencies,
+            static_loads=loads if red.corrected else None, layout=soil_layout(soil),
+            criterion=criterion, platform_loads=loads, band_hz=red.band_hz,
+            flexibility_tolerance=red.flexibility_tolerance, solver=red.solver,
+            progress=progress,
+        )
+    except RuntimeError as error:       # PARDISO's Cholesky: K not positive definite
+        if not str(error).startswith("PARDISO"):
+            raise
+        raise ReductionError(f"the soil stiffness is singular or not positive definite: its "
+                             f"Cholesky factorisation failed ({error}); check the boundary "
+                             "and the matrices") from None
     lowest = basis.info["lowest_eigenvalue"]
     if not lowest > 1e-12 * float(np.max(basis.omega, initial=0.0)) ** 2:
         raise ReductionError(f"the soil stiffness is singular or not positive definite (lowest "
