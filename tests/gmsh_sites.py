@@ -143,3 +143,82 @@ def sloping_msh(cfg: SystemConfig, path: Path, h: float) -> dict[str, Any]:
                                          "right": "viscoelastic"}},
             **{f"platforms[{i}].nodes": {"group": p.name}
                for i, p in enumerate(cfg.platforms)}}
+
+
+def block_msh_3d(cfg: SystemConfig, path: Path) -> dict[str, Any]:
+    """The 3-D block of ``cfg`` as gmsh hexahedra: the 2-D transfinite patches of the (x, z)
+    plane extruded along y patch by patch, on the block's own grid lines; returns the
+    overrides that read it (the block's lateral boundary on all four sides)."""
+    soil = cfg.soil
+    x, y, z = grid_lines(cfg)
+    bottoms = soil.depth - np.cumsum([la.thickness for la in soil.layers])
+    py = [soil.width / 2 if p.y is None else p.y for p in cfg.platforms]
+    xr = sorted({0.0, soil.length,
+                 *[p.x + s * p.length / 2 for p in cfg.platforms for s in (-1, 1)]})
+    yr = sorted({0.0, soil.width,
+                 *[c + s * p.width / 2 for p, c in zip(cfg.platforms, py, strict=True)
+                   for s in (-1, 1)]})
+    zr = sorted({0.0, soil.depth, *[b for b in bottoms if b > 1e-9],
+                 *[soil.depth - p.thickness for p in cfg.platforms]})
+
+    def count(grid: np.ndarray, a: float, b: float) -> int:
+        return int(np.sum((grid > a + 1e-9) & (grid < b - 1e-9))) + 1
+
+    gmsh = _start("block3d")
+    g = gmsh.model.geo
+    pt = {(i, j): g.addPoint(a, 0.0, b) for i, a in enumerate(xr) for j, b in enumerate(zr)}
+    hl = {(i, j): g.addLine(pt[i, j], pt[i + 1, j])
+          for j in range(len(zr)) for i in range(len(xr) - 1)}
+    vl = {(i, j): g.addLine(pt[i, j], pt[i, j + 1])
+          for i in range(len(xr)) for j in range(len(zr) - 1)}
+    for (i, _), tag in hl.items():
+        g.mesh.setTransfiniteCurve(tag, count(x, xr[i], xr[i + 1]) + 1)
+    for (_, j), tag in vl.items():
+        g.mesh.setTransfiniteCurve(tag, count(z, zr[j], zr[j + 1]) + 1)
+    groups: dict[str, list[int]] = {}
+    sides: dict[str, list[int]] = {k: [] for k in ("bottom", "left", "right", "front", "back")}
+    nx, nz = len(xr) - 1, len(zr) - 1
+    for i in range(nx):
+        for j in range(nz):
+            face = g.addPlaneSurface([g.addCurveLoop(
+                [hl[i, j], vl[i + 1, j], -hl[i, j + 1], -vl[i, j]])])
+            g.mesh.setTransfiniteSurface(face)
+            g.mesh.setRecombine(2, face)
+            sides["front"].append(face)
+            for k in range(len(yr) - 1):
+                out = g.extrude([(2, face)], 0.0, yr[k + 1] - yr[k], 0.0,
+                                numElements=[count(y, yr[k], yr[k + 1])], recombine=True)
+                face = out[0][1]
+                xc, yc, zc = ((xr[i] + xr[i + 1]) / 2, (yr[k] + yr[k + 1]) / 2,
+                              (zr[j] + zr[j + 1]) / 2)
+                name = f"layer{int(np.sum(bottoms > zc)) + 1}"
+                for p, c in zip(cfg.platforms, py, strict=True):
+                    if (abs(xc - p.x) < p.length / 2 and abs(yc - c) < p.width / 2
+                            and zc > soil.depth - p.thickness):
+                        name = p.name
+                groups.setdefault(name, []).append(out[1][1])
+                if j == 0:
+                    sides["bottom"].append(out[2][1])
+                if i == nx - 1:
+                    sides["right"].append(out[3][1])
+                if i == 0:
+                    sides["left"].append(out[5][1])
+            sides["back"].append(face)
+    g.synchronize()
+    for name, tags in groups.items():
+        gmsh.model.addPhysicalGroup(3, tags, name=name)
+    for name, tags in sides.items():
+        gmsh.model.addPhysicalGroup(2, tags, name=name)
+    gmsh.model.mesh.generate(3)
+    gmsh.write(str(path))
+    gmsh.finalize()
+    materials = {f"layer{i + 1}": la.model_dump(exclude={"thickness"})
+                 for i, la in enumerate(soil.layers)}
+    materials |= {p.name: {"youngs_modulus": p.youngs_modulus, "density": p.density,
+                           "poisson_ratio": p.poisson_ratio} for p in cfg.platforms}
+    side = soil.lateral_boundary
+    boundaries = {"bottom": "fixed"} | {k: side for k in ("left", "right", "front", "back")}
+    return {"soil.kind": "mesh",
+            "soil.mesh": {"file": str(path), "materials": materials, "boundaries": boundaries},
+            **{f"platforms[{i}].nodes": {"group": p.name}
+               for i, p in enumerate(cfg.platforms)}}

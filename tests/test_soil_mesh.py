@@ -127,3 +127,23 @@ def test_gmsh_block_boundaries(tmp_path, side) -> None:
     np.testing.assert_allclose(eig[1], eig[0], rtol=1e-9)
     assert mesh.C_boundary.diagonal().sum() == pytest.approx(fe.C_boundary.diagonal().sum(),
                                                              rel=1e-12, abs=0)
+
+
+@pytest.mark.parametrize("side", ["viscoelastic", "tied"])
+def test_gmsh_block_3d_hexahedra(tmp_path, side) -> None:
+    """The 3-D block as gmsh hexahedra (extruded transfinite patches): the same lowest 6
+    eigenvalues of (K, M) as the built-in block (1e-9) and the same total dashpot — the hex
+    node order, the quad faces' normals and areas and the ties in x and y are the block's."""
+    import scipy.sparse.linalg as spla
+
+    from gmsh_sites import block_msh_3d
+
+    cfg = _small(3, **{"soil.lateral_boundary": side})
+    fe = build_soil(cfg)
+    mesh = build_soil(with_overrides(cfg, block_msh_3d(cfg, tmp_path / "block.msh")))
+    assert mesh.n_dofs == fe.n_dofs
+    eig = [np.sort(spla.eigsh(s.K.tocsc(), k=6, M=s.M.tocsc(), sigma=0,
+                              return_eigenvectors=False)) for s in (fe, mesh)]
+    np.testing.assert_allclose(eig[1], eig[0], rtol=1e-9)
+    assert mesh.C_boundary.diagonal().sum() == pytest.approx(fe.C_boundary.diagonal().sum(),
+                                                             rel=1e-12, abs=1e-9)
