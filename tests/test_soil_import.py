@@ -276,6 +276,11 @@ def test_command_line_round_trip(tmp_path, monkeypatch) -> None:
     assert runner.invoke(app, ["modes", "k.toml", "--show", "1"]).exit_code == 0
     wrong = runner.invoke(app, ["init", "--soil", "ansys", "x.toml"])
     assert wrong.exit_code == 2 and "choose one of" in wrong.output
+    for args, message in ((["modes", "soil.toml", "--vtk", "x.vtu"], "--vtk draws"),
+                          (["modes", "m.toml", "--export", "z.mtx"], "no matrices to write"),
+                          (["modes", "m.toml", "--export", "z.txt"], "write .mtx or .hb")):
+        refused = runner.invoke(app, args)
+        assert refused.exit_code == 2 and message in refused.output, refused.output
 
 
 def test_mesh_template_is_valid_but_for_its_file(tmp_path) -> None:

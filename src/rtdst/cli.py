@@ -213,9 +213,12 @@ def modes(
     _check_outputs(outputs, input_files(config, *map(Path, cfg.soil.files().values())), force)
     if cfg.soil.kind == "rigid":
         fail("soil.kind is 'rigid': there is no soil to reduce")
-    if cfg.soil.kind == "modes" and (vtk is not None or (
-            export is not None and export.suffix.lower() not in (".nc", ".npz"))):
-        fail("soil.kind is 'modes': there are no matrices or mesh to write")
+    if vtk is not None and cfg.soil.kind != "fe":
+        fail(f"--vtk draws the modes on the built-in block's grid, not on a soil imported as "
+             f"{cfg.soil.kind} (--export modes.nc writes its modes)")
+    if cfg.soil.kind == "modes" and export is not None and export.suffix.lower() not in (
+            ".nc", ".npz"):
+        fail("soil.kind is 'modes': there are no matrices to write")
     check_soil_size(cfg)
     with _progress() as progress:
         reduced = cached_reduction(cfg, progress)
@@ -235,8 +238,6 @@ def modes(
         write_text(json_out, json.dumps({"n_dofs": reduced.n_dofs, "summary": summary,
                                          "modes": rows}, indent=2))
         console.print(f"wrote {json_out}")
-    if vtk is not None and cfg.soil.kind == "matrices":
-        fail("--vtk: imported matrices have no mesh to draw the modes on")
     if export is not None:
         _export_soil(cfg, reduced, export)
     if vtk is not None:
