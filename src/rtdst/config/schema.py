@@ -64,22 +64,118 @@ class SoilDamping(_Section):
     frequencies: list[Frequency] = Field(default_factory=list, max_length=2)
 
 
+class NodeSet(_Section):
+    """Nodes of an imported soil (design §2.1.1): by their numbers, or by a box around them.
+
+    ``box`` is ``[x_min, x_max, z_min, z_max]`` in 2-D, ``[x_min, x_max, y_min, y_max, z_min,
+    z_max]`` in 3-D (m); ``group`` a physical group of a mesh (its elements' nodes); a node is
+    in the set if it is listed, inside the box (edges included) or in the group.
+    """
+
+    nodes: list[Annotated[int, Field(ge=0)]] = Field(default_factory=list)
+    box: list[Coordinate] | None = None
+    group: str | None = None
+
+    @field_validator("box")
+    @classmethod
+    def _box_bounds(cls, value: list[float] | None) -> list[float] | None:
+        if value is None:
+            return value
+        if len(value) not in (4, 6):
+            raise ValueError("a box is [x_min, x_max, z_min, z_max] (2-D) or [x_min, x_max, "
+                             "y_min, y_max, z_min, z_max] (3-D)")
+        if any(lo > hi for lo, hi in zip(value[0::2], value[1::2], strict=True)):
+            raise ValueError("a box gives each axis as min, max (min <= max)")
+        return value
+
+
+class SoilMatrices(_Section):
+    """Soil D as matrices from another program (``soil.kind = "matrices"``, design §2.1.1).
+
+    ``stiffness``, ``mass`` and optional ``damping`` (added to the Rayleigh damping: boundary
+    dashpots; ``soil.damping.ratio = 0`` if it is the whole damping) are Matrix Market
+    (``.mtx``) or Harwell–Boeing (``.hb``, ``.rb``, ``.rsa``) files in SI units (N/m, kg,
+    N s/m). ``nodes`` is a CSV table ``node, x, [y,] z`` (z up, m); ``dofs`` a CSV table
+    ``node, direction`` whose row i is the matrices' row i (an optional first column
+    ``equation``, 1-based, lets several nodes share one equation: tied sides). ``fixed``
+    names nodes whose DOFs are still in the matrices and are to be removed (a fixed base).
+    """
+
+    stiffness: str
+    mass: str
+    damping: str | None = None
+    nodes: str
+    dofs: str
+    fixed: NodeSet | None = None
+
+
+Boundary = Literal["free", "fixed", "tied", "viscous", "viscoelastic"]
+
+
+class MeshMaterial(_Section):
+    """An isotropic material of a physical group of the soil mesh."""
+
+    youngs_modulus: Modulus
+    density: Density
+    poisson_ratio: Annotated[float, Field(gt=-1.0, lt=0.5)] = 0.3
+
+
+class SoilMesh(_Section):
+    """Soil D as a mesh (``soil.kind = "mesh"``, design §2.1.1): a gmsh ``.msh`` (or any
+    file meshio reads) whose physical groups name the materials of its elements
+    (``materials``: every element in exactly one) and the boundaries (``boundaries``: lines
+    in 2-D, faces in 3-D, each one of the block's five kinds; unnamed faces are free).
+    2-D meshes lie in the x–y plane with y up (read as x, z)."""
+
+    file: str
+    materials: dict[str, MeshMaterial] = Field(min_length=1)
+    boundaries: dict[str, Boundary] = Field(default_factory=dict)
+
+
+class SoilModesFile(_Section):
+    """Soil D as modes alone (``soil.kind = "modes"``, design §2.1.1): ``file`` (NetCDF
+    ``.nc`` or ``.npz``, as ``rtdst modes --export modes.nc`` writes it)."""
+
+    file: str
+
+
 class Soil(_Section):
     """Foundation soil substructure D (design §2.1).
 
     ``kind = "rigid"`` is a fixed base: no layers and no platforms are needed (design §13.3).
+    ``"matrices"``, ``"mesh"`` and ``"modes"`` bring the soil from another program (design
+    §2.1.1): ``[soil.matrices]``, ``[soil.mesh]`` or ``[soil.modes]`` say where; the block's
+    geometry, layers and boundary are then not used (``width`` is still the thickness of a
+    2-D model, ``mass`` the mass of a mesh).
     """
 
-    kind: Literal["fe", "rigid"] = "fe"
+    kind: Literal["fe", "rigid", "matrices", "mesh", "modes"] = "fe"
     dimension: Literal[2, 3] = 3
     length: Length = 30.0
     width: Length = 15.0
     depth: Length = 15.0
     element_size: Length = 1.0
-    lateral_boundary: Literal["free", "fixed", "tied", "viscous", "viscoelastic"] = "viscoelastic"
+    lateral_boundary: Boundary = "viscoelastic"
     mass: Literal["lumped", "consistent"] = "lumped"
     layers: list[Layer] = Field(default_factory=list)
     damping: SoilDamping = Field(default_factory=SoilDamping)
+    matrices: SoilMatrices | None = None
+    mesh: SoilMesh | None = None
+    modes: SoilModesFile | None = None
+
+    @property
+    def imported(self) -> bool:
+        """Whether the soil comes from files (matrices, mesh, modes), not the built-in block."""
+        return self.kind in ("matrices", "mesh", "modes")
+
+    def files(self) -> dict[str, str]:
+        """The files an imported soil reads, by field name (``soil.matrices.mass``, …)."""
+        section = getattr(self, self.kind) if self.imported else None
+        if section is None:
+            return {}
+        names = ("stiffness", "mass", "damping", "nodes", "dofs", "file")
+        return {f"soil.{self.kind}.{n}": getattr(section, n) for n in names
+                if getattr(section, n, None) is not None}
 
 
 class Reduction(_Section):
@@ -120,7 +216,12 @@ class Reduction(_Section):
 
 
 class Platform(_Section):
-    """Rigid bearing platform embedded in the top of the soil (paper §3.3.2)."""
+    """Rigid bearing platform embedded in the top of the soil (paper §3.3.2).
+
+    On an imported soil (``soil.kind = "matrices"``) ``nodes`` gives the platform's nodes
+    (its top surface is read, design §2.1.1) and ``x`` is its centre for the travelling wave;
+    the size and material then are the imported model's.
+    """
 
     name: str
     x: Coordinate
@@ -131,6 +232,7 @@ class Platform(_Section):
     youngs_modulus: Modulus = 3.5e10
     density: Density = 2650.0
     poisson_ratio: Annotated[float, Field(gt=-1.0, lt=0.5)] = 0.2
+    nodes: NodeSet | None = None
 
 
 class Building(_Section):
