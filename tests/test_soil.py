@@ -19,7 +19,8 @@ from skfem.models.elasticity import linear_elasticity
 
 from rtdst.config import Building, Layer, Platform, Soil, SystemConfig, paper_config
 from rtdst.results.vtk import write_modes_vtk
-from rtdst.substructures.soil import A_NORMAL, A_TANGENTIAL, build_soil, grid_lines, lame
+from rtdst.substructures.soil import build_soil, grid_lines
+from rtdst.substructures.soil_fe import A_NORMAL, A_TANGENTIAL, lame
 
 #: Paper Table 2 soil layers, top down: (thickness m, E Pa, ρ kg/m³), ν = 0.3.
 PAPER_LAYERS = [(3.6, 2.1e8, 1730.0), (8.4, 3.6e8, 1950.0), (3.0, 4.3e8, 2030.0)]

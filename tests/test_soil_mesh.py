@@ -82,7 +82,7 @@ def test_sloping_bedrock_site(tmp_path, monkeypatch) -> None:
     from gmsh_sites import SLOPE, SOIL, sloping_msh
     from rtdst.cli import app
     from rtdst.config.loader import dumps_config
-    from rtdst.substructures.soil import lame
+    from rtdst.substructures.soil_fe import lame
 
     cfg = _small()
     site = with_overrides(cfg, sloping_msh(cfg, tmp_path / "site.msh", 1.0))

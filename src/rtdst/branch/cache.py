@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from rtdst.branch.modes_file import jsonable, read_modes
 from rtdst.branch.reduce import Candidates, Progress, ReducedSoil, reduce_soil
 from rtdst.branch.section import ModeSection, mode_section
 from rtdst.config import SystemConfig
@@ -87,8 +88,6 @@ def cached_reduction(cfg: SystemConfig, progress: Progress = None) -> ReducedSoi
     A soil given as modes (``soil.kind = "modes"``) is read from its file (design §2.1.1).
     """
     if cfg.soil.kind == "modes":
-        from rtdst.branch.modes_file import read_modes
-
         reduced = read_modes(cfg)
         _tell(progress, "done", 1.0)
         return reduced
@@ -160,7 +159,7 @@ def save_reduction(path: Path, reduced: ReducedSoil, material: dict[str, Any]) -
         "static_correction": np.asarray(reduced.static_correction),
         "n_dofs": np.asarray(reduced.n_dofs),
         "is_static": reduced.is_static,
-        "meta": np.asarray(json.dumps(meta, default=_jsonable)),
+        "meta": np.asarray(json.dumps(meta, default=jsonable)),
     }
     if reduced.section is not None:
         arrays.update({f"section_{k}": v for k, v in reduced.section.arrays().items()})
@@ -222,11 +221,3 @@ def _atomic_write(path: Path, write: Any) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")

@@ -27,7 +27,6 @@ from typing import Any
 
 import numpy as np
 
-from rtdst.branch.cache import _jsonable
 from rtdst.branch.reduce import Candidates, ReducedSoil
 from rtdst.config import SystemConfig
 
@@ -54,7 +53,7 @@ def write_modes(reduced: ReducedSoil, path: str | Path) -> Path:
     }
     attrs = {"platform_names": json.dumps(names), "total_mass": float(reduced.total_mass),
              "n_dofs": int(reduced.n_dofs), "static_correction": int(reduced.static_correction),
-             "info": json.dumps(reduced.info, default=_jsonable),
+             "info": json.dumps(reduced.info, default=jsonable),
              "what": "rtdst soil modes (paper Eq. 1-3): frequency in Hz, mass-normalised"}
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix.lower() == ".npz":
@@ -198,3 +197,11 @@ def _info(attrs: dict[str, Any]) -> dict[str, Any]:
         return {}
     return info if isinstance(info, dict) else {}
 
+
+def jsonable(obj: Any) -> Any:
+    """A numpy scalar or array as JSON can hold it (``json.dumps(…, default=jsonable)``)."""
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")

@@ -9,14 +9,26 @@ and never re-meshes the soil or re-solves the eigenproblem.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 if TYPE_CHECKING:
     import xarray as xr
 
-    from rtdst.branch.reduce import ReducedSoil
+
+class ReducedModes(Protocol):
+    """What a section and a summary read of a reduction (``branch.reduce.ReducedSoil`` is
+    one; this module is below it, so it names only the fields it reads)."""
+
+    n_dofs: int
+    shapes: np.ndarray
+    frequencies_hz: np.ndarray
+    participation: np.ndarray
+    is_static: np.ndarray
+    ranking: np.ndarray
+    static_correction: bool
+    section: ModeSection | None
 
 SECTION_MODES = 4
 """Modes drawn on the section: the eigenmodes of largest x-mass participation."""
@@ -73,7 +85,7 @@ def _section_quads(node_grid: np.ndarray, nodes: np.ndarray) -> np.ndarray:
     return quads[(quads >= 0).all(axis=1)]
 
 
-def mode_section(soil: Any, reduced: ReducedSoil, platform_x: np.ndarray,
+def mode_section(soil: Any, reduced: ReducedModes, platform_x: np.ndarray,
                  n_modes: int = SECTION_MODES) -> ModeSection:
     """The :class:`ModeSection` of the ``n_modes`` eigenmodes of largest participation of
     ``reduced`` on the mesh of ``soil`` (a :class:`~rtdst.substructures.soil.SoilFE`)."""
@@ -112,7 +124,7 @@ class SoilModes:
     section: ModeSection | None = None
 
     @classmethod
-    def of(cls, reduced: ReducedSoil) -> SoilModes:
+    def of(cls, reduced: ReducedModes) -> SoilModes:
         return cls(reduced.frequencies_hz, reduced.participation, reduced.is_static,
                    reduced.n_dofs, reduced.static_correction, reduced.section)
 

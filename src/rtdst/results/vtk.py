@@ -16,7 +16,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from rtdst.results.files import write_text
-from rtdst.substructures.soil import SoilFE
+from rtdst.substructures.soil_fe import SoilFE
 
 VTK_HEXAHEDRON = 12
 VTK_QUAD = 9

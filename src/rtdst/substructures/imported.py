@@ -4,7 +4,7 @@
 Matrix Market (``.mtx``) or Harwell–Boeing (``.hb``, ``.rb``, ``.rsa``) form, the nodes'
 coordinates (CSV ``node, x, [y,] z``, z up) and the DOF map (CSV ``[equation,] node,
 direction``: row i, or equation i, is the matrices' row i). It returns the same
-:class:`~rtdst.substructures.soil.SoilFE` as the built-in block, without a mesh, so the
+:class:`~rtdst.substructures.soil_fe.SoilFE` as the built-in block, without a mesh, so the
 reduction (paper Eq. 1–3) and the rigid-body readout of the platforms (Eq. 4–6, from their
 node sets) run unchanged. :func:`write_matrices` writes a soil in these formats, with a
 configuration that reads them back.
@@ -17,9 +17,7 @@ set that is empty or not at the surface.
 from __future__ import annotations
 
 import csv
-from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.io as sio
@@ -28,11 +26,7 @@ from scipy.spatial import cKDTree
 
 from rtdst.config import Platform, SystemConfig
 from rtdst.config.schema import NodeSet, SoilMatrices
-
-if TYPE_CHECKING:
-    from rtdst.substructures.soil import SoilFE
-
-Progress = Callable[[str, float], None] | None
+from rtdst.substructures.soil_fe import Progress, SoilFE
 
 MATRIX_SUFFIXES = (".mtx", ".hb", ".rb", ".rsa")
 _SYMMETRY_RTOL = 1e-8
@@ -224,8 +218,6 @@ def platform_top_nodes(soil: SoilFE, platform: Platform) -> np.ndarray:
 
 def read_matrices(cfg: SystemConfig, progress: Progress = None) -> SoilFE:
     """The soil of ``[soil.matrices]`` (module docstring) on its free DOFs."""
-    from rtdst.substructures.soil import SoilFE
-
     spec = cfg.soil.matrices
     if spec is None:
         raise SoilImportError("soil.kind = 'matrices' needs a [soil.matrices] section")
@@ -281,12 +273,19 @@ def read_matrices(cfg: SystemConfig, progress: Progress = None) -> SoilFE:
     _check_units(cfg, coords, K, M, x_influence)
     report("soil matrices read", 1.0)
     extent = np.ptp(coords, axis=0)
-    return SoilFE(
+    fe = SoilFE(
         dimension=dim, node_coords=coords, length=float(extent[0]),
         width=float(extent[1]) if dim == 3 else cfg.soil.width, depth=float(extent[-1]),
         K=K, M=M, C_boundary=C if C is not None else sp.csr_array((free.size, free.size)),
         P=P, x_influence=x_influence, node_ids=ids,
     )
+    fe.platform_nodes = platform_node_sets(fe, cfg)
+    return fe
+
+
+def platform_node_sets(soil: SoilFE, cfg: SystemConfig) -> dict[str, np.ndarray]:
+    """The top nodes of every platform of ``cfg`` given by a node set (checked at once)."""
+    return {p.name: platform_top_nodes(soil, p) for p in cfg.platforms if p.nodes is not None}
 
 
 def _check_definite(K: sp.csr_array, M: sp.csr_array, P: sp.csr_array, dim: int) -> None:
@@ -350,7 +349,7 @@ def matrix_files(path: str | Path) -> dict[str, Path]:
 
 
 def write_matrices(soil: SoilFE, cfg: SystemConfig, path: str | Path) -> list[Path]:
-    """Write ``soil`` (a :class:`~rtdst.substructures.soil.SoilFE`) as ``path``'s format.
+    """Write ``soil`` (a :class:`~rtdst.substructures.soil_fe.SoilFE`) as ``path``'s format.
 
     ``soil.mtx`` writes ``soil_stiffness.mtx``, ``soil_mass.mtx``, ``soil_damping.mtx`` (the
     boundary dashpots, if any), ``soil_nodes.csv``, ``soil_dofs.csv`` and ``soil.toml``, the

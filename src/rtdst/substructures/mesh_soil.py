@@ -7,7 +7,7 @@ their kind — the block's five: ``free``, ``fixed`` (all DOFs removed), ``tied`
 the model's far side in x (and y) takes the DOFs of its twin on the near side), ``viscous``
 (Lysmer dashpots) and ``viscoelastic`` (dashpots and springs, ``a_N G/R``, ``a_T G/R``). It
 assembles elasticity and mass with scikit-fem exactly as the block is assembled
-(:func:`~rtdst.substructures.soil._assemble`) and returns the same
+(:func:`~rtdst.substructures.soil_fe.assemble`) and returns the same
 :class:`~rtdst.substructures.soil.SoilFE`. On a face of any orientation the dashpots and springs
 act along its normal ``n`` and in its plane: ``A ρ (c_p n nᵀ + c_s (I − n nᵀ))``, the block's
 diagonal ones on faces normal to an axis.
@@ -33,16 +33,21 @@ from skfem import (
 )
 
 from rtdst.config import SystemConfig
-from rtdst.substructures.imported import DENSITY_RANGE, SPEED_RANGE, SoilImportError
-from rtdst.substructures.soil import (
+from rtdst.substructures.imported import (
+    DENSITY_RANGE,
+    SPEED_RANGE,
+    SoilImportError,
+    platform_node_sets,
+)
+from rtdst.substructures.soil_fe import (
     A_NORMAL,
     A_TANGENTIAL,
     Progress,
     SoilFE,
-    _assemble,
-    _symmetric,
+    assemble,
     expansion_of,
     lame,
+    symmetric,
 )
 
 _DOMAIN = {2: {"quad": (MeshQuad, ElementQuad1), "triangle": (MeshTri, ElementTriP1)},
@@ -118,7 +123,7 @@ def read_mesh(cfg: SystemConfig, progress: Progress = None) -> SoilFE:
     report("assembling stiffness and mass", 0.2)
     thickness = soil.width if dim == 2 else 1.0
     basis = Basis(mesh, element(), intorder=3)
-    k_full, m_full = _assemble(basis, lam, mu, rho, soil.mass == "lumped", thickness)
+    k_full, m_full = assemble(basis, lam, mu, rho, soil.mass == "lumped", thickness)
 
     facets = {name: _facets_of(blocks, _tag(names, name, dim - 1), dim, renumber)
               for name in spec.boundaries}
@@ -135,13 +140,14 @@ def read_mesh(cfg: SystemConfig, progress: Progress = None) -> SoilFE:
     fe = SoilFE(
         dimension=dim, node_coords=coords, length=float(extent[0]),
         width=float(extent[1]) if dim == 3 else soil.width, depth=float(extent[-1]),
-        K=_symmetric(pt @ stiffness @ P), M=_symmetric(pt @ m_full @ P),
-        C_boundary=(_symmetric(pt @ c_bnd @ P) if c_bnd is not None
+        K=symmetric(pt @ stiffness @ P), M=symmetric(pt @ m_full @ P),
+        C_boundary=(symmetric(pt @ c_bnd @ P) if c_bnd is not None
                     else sp.csr_array((P.shape[1], P.shape[1]))),
         P=P, x_influence=(first % dim == 0).astype(float), K_full=k_full, M_full=m_full,
         mesh=mesh, element_lambda=lam, element_mu=mu, element_density=rho, node_ids=ids,
         node_groups=node_groups,
     )
+    fe.platform_nodes = platform_node_sets(fe, cfg)
     report("soil assembled", 1.0)
     return fe
 

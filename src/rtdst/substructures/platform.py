@@ -11,7 +11,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from rtdst.config import Platform
-from rtdst.substructures.soil import SoilFE
+from rtdst.substructures.soil_fe import SoilFE
 
 
 def platform_readout(soil: SoilFE, platform: Platform) -> np.ndarray:
