@@ -7,6 +7,18 @@ from pathlib import Path
 import pytest
 
 
+def opensees():
+    """``openseespy.opensees``, or skip the test: openseespy is not installed, or it is but
+    raises ``RuntimeError`` at import because Debian's ``libblas3``/``liblapack3`` are missing
+    (``scripts/test.sh`` installs them when run as root)."""
+    try:
+        import openseespy.opensees as ops
+    except (ImportError, RuntimeError, OSError) as exc:
+        pytest.skip(f"openseespy unavailable ({exc}); it needs libblas3 liblapack3",
+                    allow_module_level=True)
+    return ops
+
+
 @pytest.fixture
 def private_cache(tmp_path_factory: pytest.TempPathFactory,
                   monkeypatch: pytest.MonkeyPatch) -> Path:

@@ -10,6 +10,7 @@ import pytest
 import scipy.linalg
 import scipy.sparse as sp
 
+from conftest import opensees
 from rtdst.branch.model import SoilModel, SystemModel, rigid_body_matrix
 from rtdst.config import Building, paper_config
 from rtdst.motion.travelling import WaveGroups
@@ -213,7 +214,7 @@ def test_bilinear_mdof_against_opensees():
     Rayleigh on K_init, Newmark 1/2–1/4, Newton. On a rigid base relative and absolute
     damping coincide, so both solve the same discrete equations: top-floor displacement and
     ground-storey shear histories agree to 1e-9 of their peaks at every step."""
-    ops = pytest.importorskip("openseespy.opensees")
+    ops = opensees()
     cfg = paper_config()
     s2 = build_building(cfg.buildings[1])
     rate = 256.0

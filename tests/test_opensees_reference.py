@@ -21,9 +21,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import opensees
 from rtdst.config import paper_config, with_overrides
 
-ops = pytest.importorskip("openseespy.opensees", reason="openseespy needs libblas3 liblapack3")
+ops = opensees()
 
 RIGID = 5e10  # N/m or N·m/rad: 1e4 × the storey stiffness, far below the 1e12 precision trap
 
