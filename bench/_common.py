@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
@@ -19,6 +20,22 @@ def machine() -> dict[str, Any]:
     """Python, processor, CPU count and load average at the time of the run."""
     return {"python": platform.python_version(), "processor": platform.processor(),
             "cpus": os.cpu_count(), "load_average": os.getloadavg()}
+
+
+RESULTS = Path(__file__).resolve().parent / "results"
+"""One current JSON per benchmark, ``<name>.json``, overwritten by each run (git keeps the
+history; bench/README.md quotes each)."""
+
+
+def add_json_option(parser: argparse.ArgumentParser, name: str) -> None:
+    """``--json PATH`` (default ``bench/results/<name>.json``) and ``--no-json`` (print only,
+    e.g. for a smoke run that should not replace the current figures)."""
+    default = RESULTS / f"{name}.json"
+    shown = default.relative_to(RESULTS.parents[1])
+    parser.add_argument("--json", type=Path, default=default,
+                        help=f"write the figures here (default {shown})")
+    parser.add_argument("--no-json", dest="json", action="store_const", const=None,
+                        help="write no JSON")
 
 
 def write_json(report: dict[str, Any], path: Path | None) -> None:

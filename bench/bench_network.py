@@ -1,6 +1,6 @@
 """Benchmark the network lab over loopback (design §11.6).
 
-    .venv/bin/python bench/bench_network.py [--json bench/results/network.json]
+    .venv/bin/python bench/bench_network.py [--json PATH | --no-json]
         [--seconds 10] [--rounds 2] [--sched default,shared-fifo,pinned-fifo] [--old-src DIR]
         [--duration SECONDS_OF_RECORD] [--no-test] [--no-ping] [--budget 3]
         [--idle poll,halt]
@@ -59,7 +59,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import busy_loop_gaps, machine, write_json
+from _common import add_json_option, busy_loop_gaps, machine, write_json
 from rtdst.realtime.cpu_latency import cpus_awake
 
 RTDST = Path(sys.executable).with_name("rtdst")
@@ -496,7 +496,7 @@ def line(name: str, r: dict) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--json", type=Path, default=Path("bench/results/network.json"))
+    add_json_option(parser, "network")
     parser.add_argument("--seconds", type=float, default=10.0, help="of each ping run")
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--sched", default="default,shared-fifo,pinned-fifo")

@@ -1,6 +1,6 @@
 """Time the paper's programme (seven cases, design §3) as ``rtdst paper`` runs it.
 
-    .venv/bin/python bench/bench_paper.py [--json bench/results/paper.json]
+    .venv/bin/python bench/bench_paper.py [--json PATH | --no-json]
                                           [--workers 1,2] [--no-test]
 
 Each run starts from a cold soil-reduction cache (a fresh ``$RTDST_CACHE_DIR``) and an empty
@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import machine, write_json
+from _common import add_json_option, machine, write_json
 from rtdst.campaign import paper_campaign, run_campaign
 
 
@@ -57,7 +57,7 @@ def _run(workers: int, test: bool) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--json", type=Path, default=None, help="write the timings here")
+    add_json_option(parser, "paper")
     parser.add_argument("--workers", default="1,2", help="comma-separated worker counts")
     parser.add_argument("--no-test", action="store_true",
                         help="simulations only (soil and rigid base), no real-time test")

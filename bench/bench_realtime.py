@@ -6,7 +6,7 @@ period at p99.9); the virtual-lab and compensation steps. Each step is timed on 
 ``time.perf_counter_ns`` around the Python call (dispatch included — what a Python-level loop
 pays), the garbage collector paused, kernels compiled beforehand.
 
-    python bench/bench_realtime.py [--json bench/results/realtime.json] [--quick]
+    python bench/bench_realtime.py [--json PATH | --no-json] [--quick]
                                    [--rt-priority 50]
 """
 
@@ -14,14 +14,16 @@ from __future__ import annotations
 
 import argparse
 import gc
-import json
 import os
 import platform
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).parent))
+from _common import add_json_option, write_json
 from rtdst.lab import LabSetup, Specimen, VirtualLab
 from rtdst.realtime.compensation import AdaptiveDelayEstimator, PolynomialExtrapolator
 from rtdst.realtime.executive import realtime_priority, timing_stats
@@ -182,7 +184,7 @@ def bench_compensation(n_steps: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", type=Path, default=None, help="write the results here")
+    add_json_option(ap, "realtime")
     ap.add_argument("--quick", action="store_true", help="small sizes, few steps (smoke)")
     ap.add_argument("--rt-priority", type=int, default=None, metavar="P",
                     help="time under SCHED_FIFO priority P (Linux, root): no preemption by "
@@ -250,10 +252,7 @@ def main() -> None:
         "rt_priority": args.rt_priority if granted else None,
         "load_average": [round(x, 2) for x in os.getloadavg()],
     }
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
-        print(f"wrote {args.json}")
+    write_json(result, args.json)
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/bench_rocking.py [--labs perfect,default]
         [--variants base_shear,first_mode,modal:0,modal:0.05,modal:0.1,exact]
-        [--json bench/results/rocking.json]
+        [--json PATH | --no-json]
 
 Each variant of ``[test] rocking_equivalence`` (``modal:ζ`` the modal filter with its poles'
 damping floor ζ; ``exact`` the virtual lab applying the rocking itself, the reference) on each
@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import machine, write_json
+from _common import add_json_option, machine, write_json
 from rtdst.campaign.paper import PAPER_PROGRAMME
 from rtdst.config import paper_config, with_overrides
 from rtdst.results import compare
@@ -54,7 +54,7 @@ def main() -> None:
     parser.add_argument("--labs", default="perfect,default")
     parser.add_argument("--variants",
                         default="base_shear,first_mode,modal:0,modal:0.05,modal:0.1,exact")
-    parser.add_argument("--json", type=Path, default=None, help="write the results here")
+    add_json_option(parser, "rocking")
     args = parser.parse_args()
     labs, variants = args.labs.split(","), args.variants.split(",")
     t0 = time.perf_counter()

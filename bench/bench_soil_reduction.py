@@ -1,7 +1,8 @@
 """Benchmark: build and reduce the paper's 3-D soil D at growing mesh density (design §13.2).
 
     .venv/bin/python bench/bench_soil_reduction.py [--sizes 1.0 0.75 0.5] [--solver krylov]
-        [--criterion participation] [--compare] [--json bench/results/soil_reduction.json]
+        [--criterion participation] [--compare] [--factorisations pardiso,cholmod,superlu]
+        [--json PATH | --no-json]
 
 For every element size a *symmetric* case (the paper's platforms on the centre line: the
 mirror subspaces apply) and an *asymmetric* one (platform P2 moved to y = 6.5 m: no mirror
@@ -10,8 +11,11 @@ solved) are meshed, assembled and reduced, each in its own process, so that its 
 resident memory (``ru_maxrss``, which counts the sparse factorisation's native memory that
 ``tracemalloc`` cannot see) is its own. ``--compare`` also runs the shift-invert Lanczos
 solver (the one before design §13.2) on the cases of at most 40 k DOFs and checks that both
-keep the same modes (frequencies within 0.1 %). The machine is shared: each case records the
-load average and a bare CPU baseline (a fixed dense product timed just before it).
+keep the same modes (frequencies within 0.1 %). ``--factorisations`` runs each case with
+each sparse factorisation of ``K`` listed (design §13.2; each must be installed) and checks
+that they keep the same modes; CPU time (all threads) is recorded beside the wall time. The
+machine is shared: each case records the load average and a bare CPU baseline (a fixed dense
+product timed just before it).
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import machine, write_json
+from _common import add_json_option, machine, write_json
 
 _COMPARE_LIMIT = 40_000     # Lanczos on larger asymmetric models takes many minutes
 
@@ -41,13 +45,19 @@ def baseline_s() -> float:
     return time.perf_counter() - t0
 
 
-def case(size: float, symmetric: bool, solver: str, criterion: str) -> dict[str, object]:
-    """One reduction, timed by stage (run in a child process: its own peak memory)."""
+def case(size: float, symmetric: bool, solver: str, criterion: str,
+         factorisation: str) -> dict[str, object]:
+    """One reduction, timed by stage (run in a child process: its own peak memory and CPU
+    time, all threads counted), with the sparse factorisation ``factorisation``."""
+    from rtdst.branch import reduce
     from rtdst.branch.reduce import reduce_soil
     from rtdst.config import paper_config, with_overrides
     from rtdst.substructures.platform import platform_readout
     from rtdst.substructures.soil import build_soil
 
+    reduce.FACTORISATIONS = (factorisation,)
+    if reduce.factorisation() != factorisation:
+        raise SystemExit(f"{factorisation} is not installed")
     base = baseline_s()
     updates = {"soil.element_size": size, "reduction.solver": solver,
                "reduction.criterion": criterion}
@@ -64,7 +74,7 @@ def case(size: float, symmetric: bool, solver: str, criterion: str) -> dict[str,
     eigen = ~reduced.is_static
     return {
         "element_size": size, "symmetric": symmetric, "solver": solver,
-        "criterion": criterion, "free_dofs": int(soil.n_dofs),
+        "criterion": criterion, "factorisation": factorisation, "free_dofs": int(soil.n_dofs),
         "solver_dofs": int(info["solver_dofs"]), "symmetry": info["symmetry"],
         "candidates": int(info["n_candidates"]), "eigenmodes": int(eigen.sum()),
         "modes": reduced.n_modes, "participation": float(reduced.cumulative[-1]),
@@ -74,15 +84,17 @@ def case(size: float, symmetric: bool, solver: str, criterion: str) -> dict[str,
                     "eigen_incl_factorisation": float(info["eigen_s"]),
                     "static_correction": float(info["static_s"]),
                     "reduction": t_reduced - t_built, "total": t_reduced - t0},
+        "cpu_s": sum(resource.getrusage(resource.RUSAGE_SELF)[:2]),
         "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
         "baseline_s": base, "load_average": machine()["load_average"],
     }
 
 
-def run_child(size: float, symmetric: bool, solver: str, criterion: str) -> dict[str, object]:
+def run_child(size: float, symmetric: bool, solver: str, criterion: str,
+              factorisation: str) -> dict[str, object]:
     out = subprocess.run(
         [sys.executable, __file__, "--child", str(size), "sym" if symmetric else "asym",
-         solver, criterion], capture_output=True, text=True, check=True)
+         solver, criterion, factorisation], capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -100,17 +112,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--compare", action="store_true",
                         help="also run Lanczos (up to 40 k DOFs) and compare the kept modes")
     parser.add_argument("--only", choices=("sym", "asym"), default=None)
-    parser.add_argument("--json", type=Path, default=None, help="write the figures here")
-    parser.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
+    parser.add_argument("--factorisations", default=None,
+                        help="comma-separated, of pardiso,cholmod,superlu (default: the one "
+                             "rtdst picks here); each case runs with each, same modes checked")
+    add_json_option(parser, "soil_reduction")
+    parser.add_argument("--child", nargs=5, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
-        size, sym, solver, criterion = args.child
-        print(json.dumps(case(float(size), sym == "sym", solver, criterion)))
+        size, sym, solver, criterion, fact = args.child
+        print(json.dumps(case(float(size), sym == "sym", solver, criterion, fact)))
         return 0
+    from rtdst.branch.reduce import factorisation
+    factorisations = (args.factorisations.split(",") if args.factorisations
+                      else [factorisation()])
     rows = []
-    print(f"{'h (m)':>6} {'sym':>5} {'DOFs':>8} {'solver':>8} {'modes':>5} {'part.':>7} "
-          f"{'factor s':>9} {'reduce s':>9} {'total s':>8} {'peak GB':>8} {'base s':>7} "
-          f"{'load':>5}")
+    print(f"{'h (m)':>6} {'sym':>5} {'DOFs':>8} {'solver':>8} {'factor.':>8} {'modes':>5} "
+          f"{'part.':>7} {'factor s':>9} {'reduce s':>9} {'total s':>8} {'CPU s':>7} "
+          f"{'peak GB':>8} {'base s':>7} {'load':>5}")
     for size in args.sizes:
         for symmetric in (True, False):
             if args.only and (args.only == "sym") != symmetric:
@@ -118,22 +136,30 @@ def main(argv: list[str] | None = None) -> int:
             solvers = [args.solver]
             if args.compare and args.solver != "lanczos":
                 solvers.append("lanczos")
-            for solver in solvers:
+            runs = [(solver, fact) for fact in factorisations for solver in solvers]
+            first = None
+            for solver, fact in runs:
                 if (solver != args.solver and not symmetric
                         and rows[-1]["free_dofs"] > _COMPARE_LIMIT):
                     continue
-                row = run_child(size, symmetric, solver, args.criterion)
+                row = run_child(size, symmetric, solver, args.criterion, fact)
                 rows.append(row)
                 sec = row["seconds"]
                 print(f"{size:6.2f} {'yes' if symmetric else 'no':>5} {row['free_dofs']:8d} "
-                      f"{solver:>8} {row['modes']:5d} {row['participation']:7.2%} "
+                      f"{solver:>8} {fact:>8} {row['modes']:5d} {row['participation']:7.2%} "
                       f"{sec['factorisation']:9.2f} {sec['reduction']:9.2f} "
-                      f"{sec['total']:8.2f} {row['peak_rss_gb']:8.2f} {row['baseline_s']:7.3f} "
-                      f"{row['load_average'][0]:5.1f}", flush=True)
+                      f"{sec['total']:8.2f} {row['cpu_s']:7.1f} {row['peak_rss_gb']:8.2f} "
+                      f"{row['baseline_s']:7.3f} {row['load_average'][0]:5.1f}", flush=True)
                 if solver == "lanczos":
                     same = same_modes(rows[-2], row)
                     rows[-2]["same_modes_as_lanczos"] = same
                     print(f"{'':6} same kept modes as Lanczos (0.1 %): {same}")
+                elif first is None:
+                    first = row
+                else:
+                    row["same_modes_as_" + first["factorisation"]] = same_modes(first, row)
+                    print(f"{'':6} same kept modes as {first['factorisation']} (0.1 %): "
+                          f"{row['same_modes_as_' + first['factorisation']]}")
     write_json({"cases": rows, "machine": machine()}, args.json)
     return 0
 

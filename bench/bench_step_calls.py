@@ -1,6 +1,7 @@
 """Per-call cost of the Python calls in one loop step (design §10.7).
 
-    .venv/bin/python bench/bench_step_calls.py [--modes 14 200] [--clock wall|cpu] [--json PATH]
+    .venv/bin/python bench/bench_step_calls.py [--modes 14 200] [--clock wall|cpu]
+        [--json PATH | --no-json]
 
 The paper's 3-D system (soil padded to ``--modes``, as in ``bench_test_loop.py``), the
 virtual lab, polynomial compensation, real time off. Each step is timed call by call —
@@ -23,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import machine, write_json
+from _common import add_json_option, machine, write_json
 from bench_test_loop import padded_model
 from rtdst.config import paper_config, with_overrides
 from rtdst.lab.base import validate_measurement
@@ -91,7 +92,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--modes", type=int, nargs="*", default=[14, 200])
     parser.add_argument("--clock", choices=("wall", "cpu"), default="wall")
-    parser.add_argument("--json", type=Path, default=None)
+    add_json_option(parser, "step_calls")
     args = parser.parse_args()
     cfg = with_overrides(paper_config(), {"test.compensation.method": "polynomial"})
     model = build(cfg)

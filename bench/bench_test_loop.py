@@ -1,6 +1,6 @@
 """Benchmark the real-time test loop: per-step compute, real-time runs, capacity.
 
-    .venv/bin/python bench/bench_test_loop.py [--json bench/results/test_loop.json]
+    .venv/bin/python bench/bench_test_loop.py [--json PATH | --no-json]
         [--duration 31.2] [--rates 1024 2048 4096] [--modes 60 200 500 1000 2000]
         [--rt-priority 50] [--compensation polynomial] [--set key=value ...]
 
@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import machine, write_json
+from _common import add_json_option, machine, write_json
 from bench_tracking import _parse_set
 from rtdst.config import paper_config, with_overrides
 from rtdst.workflow import build, excitation_for, run_test
@@ -70,7 +70,7 @@ def _run(model, exc, realtime: bool, rt_priority: int | None):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--json", type=Path, default=Path("bench/results/test_loop.json"))
+    add_json_option(parser, "test_loop")
     parser.add_argument("--duration", type=float, default=None)
     parser.add_argument("--rates", type=float, nargs="*", default=[1024.0, 2048.0, 4096.0])
     parser.add_argument("--modes", type=int, nargs="*", default=[60, 200, 500, 1000, 2000])

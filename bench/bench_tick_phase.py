@@ -1,6 +1,6 @@
 """Round trip against the phase of the lab server's ticks (design §11.12).
 
-    .venv/bin/python bench/bench_tick_phase.py [--json bench/results/tick_phase.json]
+    .venv/bin/python bench/bench_tick_phase.py [--json PATH | --no-json]
         [--segment 1024] [--segments 10] [--runs 2] [--udp] [--old-src DIR]
 
 One session of ``rtdst lab serve --lab virtual`` (real time, controller 2048 Hz) and a
@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import busy_loop_gaps, machine, write_json
+from _common import add_json_option, busy_loop_gaps, machine, write_json
 
 RTDST = Path(sys.executable).with_name("rtdst")
 RATE = 1024.0
@@ -94,7 +94,7 @@ def child(segment: int, segments: int, udp: bool) -> dict[str, object]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--json", type=Path, default=Path("bench/results/tick_phase.json"))
+    add_json_option(parser, "tick_phase")
     parser.add_argument("--segment", type=int, default=1024, help="round trips per phase")
     parser.add_argument("--segments", type=int, default=10)
     parser.add_argument("--runs", type=int, default=2)

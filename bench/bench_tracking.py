@@ -1,7 +1,7 @@
 """How well a test tracks (design §12): the paper's seven cases at their default settings, and
 the robustness of the default compensation to a table that is not the one identified.
 
-    .venv/bin/python bench/bench_tracking.py [--json bench/results/tracking.json]
+    .venv/bin/python bench/bench_tracking.py [--json PATH | --no-json]
                                              [--grid-duration 12] [--baseline]
                                              [--rocking base_shear]
                                              [--grid-record elcentro --grid-pga 0.07]
@@ -50,7 +50,7 @@ import numpy as np
 from scipy import signal
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import machine, write_json
+from _common import add_json_option, machine, write_json
 from rtdst.campaign.paper import PAPER_PROGRAMME
 from rtdst.config import paper_config, with_overrides
 from rtdst.lab.factory import table_limits
@@ -196,7 +196,7 @@ def run_grid(duration: float, record: str = "elcentro", pga: float = 0.07,
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--json", type=Path, default=None, help="write the results here")
+    add_json_option(parser, "tracking")
     parser.add_argument("--grid-duration", type=float, default=12.0,
                         help="s of the record for the robustness grid")
     parser.add_argument("--grid-record", default="elcentro",

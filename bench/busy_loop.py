@@ -1,6 +1,6 @@
 """A bare busy loop: how much the machine itself steals, to quote beside timing figures.
 
-    .venv/bin/python bench/busy_loop.py [--seconds 5] [--json bench/results/busy_loop.json]
+    .venv/bin/python bench/busy_loop.py [--seconds 5] [--json PATH | --no-json]
 
 Runs :func:`_common.busy_loop_gaps` for ``--seconds`` and prints and writes the p99, p99.9
 and largest gap (µs) between back-to-back clock reads and the number of stalls over 1 ms.
@@ -13,13 +13,13 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import busy_loop_gaps, machine, write_json
+from _common import add_json_option, busy_loop_gaps, machine, write_json
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=5.0)
-    parser.add_argument("--json", type=Path, default=Path("bench/results/busy_loop.json"))
+    add_json_option(parser, "busy_loop")
     args = parser.parse_args()
     gaps = busy_loop_gaps(args.seconds)
     out = {"machine": machine(), "seconds": gaps["seconds"], "samples": gaps["samples"],

@@ -1,7 +1,7 @@
 """Where S1's error of a yielding case comes from (design §13.5.4): coupling or tracking.
 
     .venv/bin/python bench/diagnose_yielding_tracking.py [--record tianjin --pga 0.3]
-        [--criteria platform participation] [--json bench/results/yielding_trace.json]
+        [--criteria platform participation] [--json PATH | --no-json]
         [--set 'buildings[0].yield_force=[4e6,4e6,4e6,4e6]' ...]
 
 For each reduction criterion, on the paper's system (default virtual lab and model
@@ -47,7 +47,7 @@ import numpy as np
 from scipy import signal
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import machine, write_json
+from _common import add_json_option, machine, write_json
 from bench_tracking import _parse_set
 from rtdst.config import paper_config, with_overrides
 from rtdst.lab.base import LabSetup
@@ -363,7 +363,7 @@ def main() -> None:
     parser.add_argument("--record", default="tianjin")
     parser.add_argument("--pga", type=float, default=0.3)
     parser.add_argument("--criteria", nargs="+", default=["platform", "participation"])
-    parser.add_argument("--json", type=Path, default=None)
+    add_json_option(parser, "yielding_trace")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="KEY=VALUE", help="configuration override (repeatable)")
     args = parser.parse_args()

@@ -1,7 +1,7 @@
 """Off-line loop gain of the feed-forward of a yielding specimen's pull (design §12.6.2) over
 the ±30 % grid of the virtual lab's servo frequency, servo damping and pure delay.
 
-    .venv/bin/python bench/loop_gain_interaction.py [--json bench/results/loop_gain_i10b.json]
+    .venv/bin/python bench/loop_gain_interaction.py [--json PATH | --no-json]
 
 While S1's first storey yields (its tangent ``α k₁``) the feed-forward closes a loop through
 the table, ``L = (H_lab/H_model − 1) · G_r (1 − α) k₁ Δ₁/a_t``: ``G_r`` the table's response to
@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import machine, write_json
+from _common import add_json_option, machine, write_json
 from rtdst.config import paper_config, with_overrides
 from rtdst.lab.factory import specimen_for, table_model
 from rtdst.lab.virtual import table_filter
@@ -68,7 +68,7 @@ def paper_table():
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--json", type=Path, default=None, help="write the results here")
+    add_json_option(parser, "loop_gain")
     args = parser.parse_args()
     base, s1, tm = paper_table()
     freq = np.geomspace(0.1, 60.0, 600)

@@ -1,7 +1,7 @@
 """Off line: what each form of outer-loop correction can undo of a servo 30 % off the
 identified one (design §12.9).
 
-    .venv/bin/python bench/servo_mismatch.py [--json bench/results/servo_mismatch_i10c.json]
+    .venv/bin/python bench/servo_mismatch.py [--json PATH | --no-json]
 
 For each of the nine (servo frequency, damping) factors of the ±30 % grid (pure delay as
 identified) the composite from the inverse's input to the table acceleration is
@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import machine, write_json
+from _common import add_json_option, machine, write_json
 from loop_gain_interaction import lab_response, paper_table
 from rtdst.config import with_overrides
 from rtdst.realtime.compensation.servo import servo_polynomial
@@ -58,7 +58,7 @@ def fit(ratio: np.ndarray, cols: list[np.ndarray], s: np.ndarray, w: np.ndarray,
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--json", type=Path, default=None, help="write the results here")
+    add_json_option(parser, "servo_mismatch")
     args = parser.parse_args()
     base, s1, tm = paper_table()
     dt = 1.0 / base.analysis.rate_hz
