@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 from dataclasses import replace
 from html.parser import HTMLParser
 from pathlib import Path
@@ -72,7 +73,7 @@ def perturbed_test(sim: xr.Dataset) -> xr.Dataset:
     test["step_compute_us"] = ("time", rng.gamma(4.0, 50.0, n), {"units": "us"})
     test["step_lateness_us"] = ("time", rng.exponential(5.0, n), {"units": "us"})
     test.attrs.update(run_kind="test", coupling="stabilised", lab="virtual", physical="S1",
-                      stopped_because="completed", delay_estimate_ms=1.5)
+                      stopped_because="completed", delay_estimate_ms=1.537984172)
     return test
 
 
@@ -346,6 +347,17 @@ def test_html_shows_system_cases_and_escapes_text(built: SimpleNamespace) -> Non
     for text in ("Soil modes kept", "30 × 15 × 15 m", "numpy", "scipy", "numba", "xarray",
                  "python", "[ground_motion]", "stabilised"):
         assert text in page, text
+
+
+def test_html_numbers_are_formatted_for_a_reader(built: SimpleNamespace) -> None:
+    """Outside the configuration's TOML, no number on the page carries more than 4
+    significant digits' worth of decimals or an exponent (the cases table once printed
+    ``delay_estimate_ms: 1.537984172``); the test's delay reads with its unit."""
+    assert "estimated table delay: 1.54 ms" in built.html
+    text = re.sub(r"<pre>.*?</pre>", "", built.html, flags=re.S)
+    text = re.sub(r"<[^>]+>", " ", text)
+    assert not re.findall(r"\d\.\d{5,}", text)
+    assert not re.findall(r"\de[+-]\d", text)
 
 
 def test_unreadable_result_file_makes_a_failed_case(tmp_path: Path) -> None:

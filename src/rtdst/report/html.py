@@ -99,10 +99,41 @@ def _table(headers: list[Any], rows: list[list[Any]], text_columns: tuple[int, .
     return f"<table><thead>{head}</thead><tbody>{body}</tbody></table>\n"
 
 
-def _num(value: float | None, fmt: str = ".4g", signed: bool = False) -> str:
+def _num(value: float | None, fmt: str | None = None, signed: bool = False) -> str:
+    """``value`` for a reader: ``fmt`` (a format spec), or by default 4 significant digits
+    in fixed notation without trailing zeros (``12345``, ``123.5``, ``2.83``, ``0.01235``;
+    not ``1.234e+04``); "–" if absent or not finite."""
     if value is None or not math.isfinite(value):
         return "–"
-    return format(value, ("+" if signed else "") + fmt)
+    sign = "+" if signed else ""
+    if fmt is not None:
+        return format(value, sign + fmt)
+    if value == 0 or not 1e-4 <= abs(value) < 1e9:
+        return format(value, sign + ".4g")
+    decimals = max(0, 3 - math.floor(math.log10(abs(value))))
+    text = format(round(value, decimals), f"{sign}.{decimals}f")
+    return text.rstrip("0").rstrip(".") if "." in text else text
+
+
+_TEST_ATTR_LABELS = {"coupling": ("coupling", ""), "lab": ("lab", ""),
+                     "stopped_because": ("ended", ""),
+                     "delay_estimate_ms": ("estimated table delay", " ms")}
+"""How the cases table names each of ``TEST_ATTRS``, and its unit."""
+
+
+def _test_info(attrs: dict[str, Any]) -> str:
+    """The test's attributes of ``TEST_ATTRS`` for a reader, numbers to 3 digits with units
+    (``estimated table delay: 15.2 ms``)."""
+    parts = []
+    for key in TEST_ATTRS:
+        if key not in attrs:
+            continue
+        label, unit = _TEST_ATTR_LABELS.get(key, (key, ""))
+        value = attrs[key]
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            value = _num(float(value), ".3g")
+        parts.append(f"{label}: {value}{unit}")
+    return "; ".join(parts)
 
 
 def _system(content: ReportContent) -> str:
@@ -118,21 +149,21 @@ def _system(content: ReportContent) -> str:
                      f"≤ {soil.element_size:g} m, {esc(soil.lateral_boundary)} sides, fixed "
                      f"bottom, {esc(soil.mass)} mass, Rayleigh ζ = {soil.damping.ratio:g}.</p>\n")
         parts.append(_table(
-            ["layer (top down)", "thickness (m)", "E (Pa)", "ρ (kg/m³)", "ν"],
-            [[i + 1, f"{la.thickness:g}", f"{la.youngs_modulus:.3g}", f"{la.density:g}",
+            ["layer (top down)", "thickness (m)", "E (MPa)", "ρ (kg/m³)", "ν"],
+            [[i + 1, f"{la.thickness:g}", _num(la.youngs_modulus / 1e6), f"{la.density:g}",
               f"{la.poisson_ratio:g}"] for i, la in enumerate(soil.layers)]))
     else:
         parts.append("<h3>Base</h3><p>Rigid base (no soil substructure).</p>\n")
     if cfg.platforms:
         parts.append("<h3>Platforms</h3>" + _table(
-            ["platform", "x (m)", "y (m)", "L × W × t (m)", "E (Pa)", "ρ (kg/m³)"],
+            ["platform", "x (m)", "y (m)", "L × W × t (m)", "E (MPa)", "ρ (kg/m³)"],
             [[p.name, f"{p.x:g}", "W/2" if p.y is None else f"{p.y:g}",
-              f"{p.length:g} × {p.width:g} × {p.thickness:g}", f"{p.youngs_modulus:.3g}",
+              f"{p.length:g} × {p.width:g} × {p.thickness:g}", _num(p.youngs_modulus / 1e6),
               f"{p.density:g}"] for p in cfg.platforms]))
     rows = []
     for b in cfg.buildings:
         sb = build_building(b)
-        rows.append([b.name, b.platform, b.role, sb.n, f"{sb.total_mass:g}",
+        rows.append([b.name, b.platform, b.role, sb.n, _num(sb.total_mass),
                      " / ".join(f"{k / 1e6:.3g}" for k in sb.k1),
                      f"{sb.fixed_base_periods()[0]:.3f}", f"{sb.kappa:.3f}",
                      "elastic" if b.yield_force is None
@@ -181,8 +212,7 @@ def _cases(content: ReportContent, out_dir: Path) -> str:
         case = item.case
         files = Raw(", ".join(_link(p, out_dir) for p in case.files.values()) or "–")
         test = case.test
-        test_info = "–" if test is None else "; ".join(
-            f"{k}: {test.attrs[k]}" for k in TEST_ATTRS if k in test.attrs) or "test present"
+        test_info = "–" if test is None else _test_info(test.attrs) or "test present"
         overrides = "; ".join(f"{k} = {v}" for k, v in case.overrides.items()) or "–"
         problem = "; ".join(x for x in (case.error, item.note) if x) or "–"
         rows.append([case.id, record_label(case.record), case.record_source or "–",
