@@ -31,8 +31,9 @@ from skfem import (
 from skfem.helpers import dot
 from skfem.models.elasticity import lame_parameters, linear_elasticity
 
-from rtdst.branch import cache
+from rtdst.branch import cache, reduce
 from rtdst.branch.reduce import (
+    FACTORISATIONS,
     DofLayout,
     ReductionError,
     _Factor,
@@ -180,9 +181,18 @@ def test_krylov_from_the_load_finds_the_participating_chain_modes() -> None:
     np.testing.assert_allclose(red.participation, ratio_ex[best], atol=1e-9)
 
 
-def test_sparse_factor_solves_a_block_of_loads_to_round_off() -> None:
-    # the factorisation used by both solvers (PARDISO without iterative refinement where
-    # installed, design §13.2): its backward error on a 3-D elastic block with 32 loads must
+@pytest.fixture(params=FACTORISATIONS)
+def only_factorisation(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Each sparse factorisation of design §13.2 alone (skipped where it is not installed)."""
+    monkeypatch.setattr(reduce, "FACTORISATIONS", (request.param,))
+    if reduce.factorisation() != request.param:
+        pytest.skip(f"{request.param} is not installed")
+    return request.param
+
+
+def test_sparse_factor_solves_a_block_of_loads_to_round_off(only_factorisation: str) -> None:
+    # the factorisation used by both solvers (PARDISO without iterative refinement, CHOLMOD
+    # or SuperLU, design §13.2): its backward error on a 3-D elastic block with 32 loads must
     # stay at round-off, ‖K x − b‖ ≤ 1e-12 ‖b‖ (a Cholesky solve is backward stable: ~n ε)
     b = block((6.0, 4.0, 3.0), soft_corner=True)
     loads = np.random.default_rng(3).standard_normal((b.K.shape[0], 32))
@@ -190,11 +200,17 @@ def test_sparse_factor_solves_a_block_of_loads_to_round_off() -> None:
     assert x.shape == loads.shape
     residual = np.linalg.norm(b.K @ x - loads, axis=0) / np.linalg.norm(loads, axis=0)
     assert residual.max() <= 1e-12
+    one = _Factor(b.K, b.M).solve(loads[:, 0])
+    assert one.shape == (b.K.shape[0],)
+    np.testing.assert_allclose(one, x[:, 0], rtol=1e-10, atol=1e-14 * np.abs(x).max())
 
 
-def test_singular_stiffness_rigid_body_mode() -> None:
+def test_singular_stiffness_rigid_body_mode(only_factorisation: str) -> None:
+    # every factorisation must report the singular K (the floating chain) so that it is
+    # shifted below the spectrum: the rigid translation is found, with all the participation
     K, M = shear_chain(1000)
     K = sp.csc_array(K - sp.coo_array(([1.0e6], ([0], [0])), shape=K.shape))   # base spring off
+    assert _Factor(K, M).sigma < 0
     red = modal_reduction(K, M, np.ones(1000), target=0.95)
     assert red.omega.size == 1 and red.omega[0] < 1e-3          # the rigid translation
     assert red.participation[0] == pytest.approx(1.0, abs=1e-9)

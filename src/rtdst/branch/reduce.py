@@ -36,8 +36,8 @@ How the eigenproblem is solved, and why (measured on the paper's 3-D block: 10,6
 Design §13 adds what follows. ``criterion = "platform"`` keeps, beyond the participation
 modes, those that bound the platforms' dynamic flexibility error up to a band, and always
 applies the static correction (§13.1). The default eigen-solver is block Krylov from the loads
-(load-dependent Ritz vectors, one PARDISO or SuperLU factorisation): it computes only the
-modes the loads excite, with the same candidate pool as the Lanczos solver described above,
+(load-dependent Ritz vectors, one sparse factorisation of :data:`FACTORISATIONS`): it computes
+only the modes the loads excite, with the same candidate pool as the Lanczos solver described above,
 which stays available as ``solver = "lanczos"`` (§13.2).
 
 The optional static (residual-flexibility) correction augments the basis with ``K⁻¹ f`` for
@@ -51,6 +51,7 @@ translation and 99 % in rocking (2-D: 42 % and 96 %).
 
 from __future__ import annotations
 
+import importlib.util
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -264,12 +265,28 @@ def find_symmetry(layout: DofLayout, K: sp.sparray, M: sp.sparray,
 # eigen solution
 
 
+FACTORISATIONS: tuple[str, ...] = ("pardiso", "cholmod", "superlu")
+"""The sparse factorisations of ``K`` in order of preference; the first one installed is
+used (design §13.2): PARDISO (``pip install rtdst[pardiso]``: Intel MKL through
+``pypardiso``, ~1 GB), CHOLMOD (``cholespy``, if installed), SuperLU (SciPy, always)."""
+
+
+def factorisation() -> str:
+    """The name (of :data:`FACTORISATIONS`) of the factorisation a reduction uses here."""
+    for name in FACTORISATIONS:
+        if name == "superlu" or importlib.util.find_spec(_MODULES[name]) is not None:
+            return name
+    return "superlu"
+
+
+_MODULES = {"pardiso": "pypardiso", "cholmod": "cholespy"}
+
+
 class _Factor:
     """One factorisation of ``K − σ M``: ``σ = 0``, or just below 0 if K is singular.
 
-    PARDISO (Intel MKL, through pypardiso; symmetric positive definite, nested-dissection
-    ordering, both cores, no iterative refinement) where it is installed, SuperLU otherwise
-    (design §13.2).
+    By :func:`factorisation`: PARDISO (symmetric positive definite, nested-dissection
+    ordering, both cores, no iterative refinement), CHOLMOD or SuperLU (design §13.2).
     """
 
     def __init__(self, K: sp.sparray, M: sp.sparray):
@@ -286,13 +303,18 @@ class _Factor:
 
 def _factorise(A: sp.sparray) -> Callable[[np.ndarray], np.ndarray]:
     """``b ↦ A⁻¹ b`` for a symmetric ``A``; ``RuntimeError`` if it is singular."""
-    try:
-        import pypardiso
-    except ImportError:
-        pypardiso = None
-    if pypardiso is None or A.shape[0] <= _DENSE_LIMIT:
-        lu = spla.splu(sp.csc_array(A), permc_spec="COLAMD")
-        return lu.solve
+    name = factorisation() if A.shape[0] > _DENSE_LIMIT else "superlu"
+    if name == "pardiso":
+        return _pardiso(A)
+    if name == "cholmod":
+        return _cholmod(A)
+    lu = spla.splu(sp.csc_array(A), permc_spec="COLAMD")
+    return lu.solve
+
+
+def _pardiso(A: sp.sparray) -> Callable[[np.ndarray], np.ndarray]:
+    import pypardiso
+
     upper = sp.csr_matrix(sp.triu(A, format="csr"))
     upper.sort_indices()
     solver = pypardiso.PyPardisoSolver(mtype=2, size_limit_storage=np.inf)  # real SPD
@@ -311,6 +333,31 @@ def _factorise(A: sp.sparray) -> Callable[[np.ndarray], np.ndarray]:
         x = solver.solve(upper, b)
         return x.reshape(b.shape)
 
+    return solve
+
+
+def _cholmod(A: sp.sparray) -> Callable[[np.ndarray], np.ndarray]:
+    import cholespy
+
+    csr = sp.csr_array(A)
+    n = csr.shape[0]
+    try:
+        factor = cholespy.CholeskySolverD(n, csr.indptr.astype(np.int32),
+                                          csr.indices.astype(np.int32),
+                                          csr.data.astype(np.float64), cholespy.MatrixType.CSR)
+    except ValueError as error:             # not positive definite
+        raise RuntimeError(f"CHOLMOD: {error}") from None
+
+    def solve(b: np.ndarray) -> np.ndarray:
+        rhs = np.ascontiguousarray(b, dtype=np.float64)
+        x = np.zeros_like(rhs)
+        factor.solve(rhs, x)
+        return x
+
+    # CHOLMOD does not report a pivot at round-off: a singular A shows in the residual
+    probe = np.random.default_rng(0).standard_normal(n)
+    if np.linalg.norm(csr @ solve(probe) - probe) > 1e-8 * np.linalg.norm(probe):
+        raise RuntimeError("CHOLMOD: singular matrix")
     return solve
 
 
@@ -1001,6 +1048,7 @@ def modal_reduction(K: sp.sparray, M: sp.sparray, r_x: np.ndarray,
         "criterion": criterion,
         "solver_dofs": eig.n,
         "symmetry": symmetry.describe() if symmetry is not None else [],
+        "factorisation": factorisation(),
         "factorisation_s": sum(p.eig.factor_seconds for p in pools),
         "eigen_s": t_eigen - t_start,
         "static_s": t_static - t_eigen,
