@@ -26,7 +26,7 @@ site=$(mktemp -d)
 .venv/bin/mkdocs build --strict --quiet --site-dir "$site"
 rm -rf "$site"
 status=0
-.venv/bin/python -m pytest -q -n auto --dist loadgroup "$@" || status=$?
+.venv/bin/python -m pytest -q -n auto --dist loadfile "$@" || status=$?
 if [ "$status" = 5 ]; then
     echo "error: pytest collected no tests (exit 5); check the arguments: $*" >&2
 fi

@@ -1,10 +1,38 @@
-"""Shared fixtures of the test suite."""
+"""Shared fixtures of the test suite.
+
+The whole session — every pytest-xdist worker and every process a test starts (the command
+line, dask workers, examples) — shares one soil-reduction cache (``RTDST_CACHE_DIR``), made
+before the workers start and removed at the end: each reduction is computed once per session,
+and the user's own cache is never read or written.
+"""
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
+
+_SESSION_CACHE = "RTDST_TEST_SESSION_CACHE"
+_made = pytest.StashKey[str]()
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """On the controlling process (not an xdist worker: workers inherit the environment)."""
+    if os.environ.get("PYTEST_XDIST_WORKER") or os.environ.get(_SESSION_CACHE):
+        return
+    path = tempfile.mkdtemp(prefix="rtdst-test-cache-")
+    os.environ[_SESSION_CACHE] = os.environ["RTDST_CACHE_DIR"] = path
+    config.stash[_made] = path
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    path = config.stash.get(_made, None)
+    if path is not None:
+        shutil.rmtree(path, ignore_errors=True)
+        os.environ.pop(_SESSION_CACHE, None)
 
 
 def opensees():
@@ -19,12 +47,16 @@ def opensees():
     return ops
 
 
+def session_cache() -> Path:
+    """The soil-reduction cache of this test session (module docstring)."""
+    return Path(os.environ[_SESSION_CACHE])
+
+
 @pytest.fixture
-def private_cache(tmp_path_factory: pytest.TempPathFactory,
-                  monkeypatch: pytest.MonkeyPatch) -> Path:
-    """A soil-reduction cache private to this test session (shared by its tests, so each
-    reduction is computed once), never the user's."""
-    path = tmp_path_factory.getbasetemp() / "cache"
+def private_cache(monkeypatch: pytest.MonkeyPatch) -> Path:
+    """``RTDST_CACHE_DIR`` set to the session's cache (shared by every test and process of
+    the session, so each reduction is computed once), never the user's."""
+    path = session_cache()
     monkeypatch.setenv("RTDST_CACHE_DIR", str(path))
     return path
 

@@ -58,13 +58,10 @@ def test_bad_input_is_refused():
 
 
 @pytest.fixture(scope="module")
-def simulation(tmp_path_factory):
-    import os
-
+def simulation():
     from rtdst.config import paper_config, with_overrides
     from rtdst.workflow import build, simulate
 
-    os.environ["RTDST_CACHE_DIR"] = str(tmp_path_factory.mktemp("cache"))
     cfg = with_overrides(paper_config(), {"soil.dimension": 2, "soil.element_size": 2.0,
                                           "ground_motion.duration": 2.0})
     return simulate(build(cfg))

@@ -13,15 +13,15 @@ from pathlib import Path
 
 import pytest
 
+from conftest import session_cache
 from rtdst import exitcodes
 from rtdst.config import paper_template
 from rtdst.results import attr_flag, open_result
 
 
 @pytest.fixture(scope="module")
-def env(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
-    cache = tmp_path_factory.mktemp("cache")
-    return {**os.environ, "RTDST_CACHE_DIR": str(cache), "COLUMNS": "200"}
+def env() -> dict[str, str]:
+    return {**os.environ, "RTDST_CACHE_DIR": str(session_cache()), "COLUMNS": "200"}
 
 
 @pytest.fixture

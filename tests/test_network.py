@@ -86,9 +86,7 @@ class Server:
 
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("network")
-    os.environ["RTDST_CACHE_DIR"] = str(path / "cache")
-    return path
+    return tmp_path_factory.mktemp("network")
 
 
 @pytest.fixture(scope="module")

@@ -24,6 +24,7 @@ import pytest
 import xarray as xr
 
 import rtdst
+from conftest import session_cache
 from rtdst.branch.cache import cached_reduction
 from rtdst.branch.section import SECTION_MODES, SoilModes, mode_section
 from rtdst.config import paper_config, with_overrides
@@ -93,7 +94,7 @@ def write_case(runs: Path, case_id: str, record: str, pga: float, status: str = 
 def built(tmp_path_factory: pytest.TempPathFactory) -> SimpleNamespace:
     root = tmp_path_factory.mktemp("report")
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("RTDST_CACHE_DIR", str(root / "cache"))
+        mp.setenv("RTDST_CACHE_DIR", str(session_cache()))
         cfg = small_config()
         sim = rtdst.simulate(rtdst.build(cfg))
         rigid = rtdst.simulate(rtdst.build(with_overrides(cfg, {"soil.kind": "rigid"})))
@@ -106,7 +107,7 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> SimpleNamespace:
         out = root / "out"
         index = build_report(runs, out, cfg)
     return SimpleNamespace(sim=sim, test=test, out=out, index=index, runs=runs, cfg=cfg,
-                           cache=root / "cache", html=index.read_text(encoding="utf-8"),
+                           cache=session_cache(), html=index.read_text(encoding="utf-8"),
                            json=json.loads((out / "summary.json").read_text(encoding="utf-8")))
 
 
