@@ -35,6 +35,7 @@ from rtdst.branch import cache, reduce
 from rtdst.branch.reduce import (
     FACTORISATIONS,
     DofLayout,
+    PlatformBand,
     ReductionError,
     _Factor,
     modal_reduction,
@@ -611,7 +612,7 @@ def test_platform_criterion_bounds_the_dynamic_flexibility(solver: str) -> None:
     t = _two_platforms(b, half=2.0)
     band, tol = 15.0, 0.05
     red = modal_reduction(b.K, b.M, b.r, target=0.9, layout=b.layout, criterion="platform",
-                          platform_loads=t.T, band_hz=band, flexibility_tolerance=tol,
+                          platform_loads=t.T, platform_band=PlatformBand(band, tol),
                           solver=solver)
     paper = modal_reduction(b.K, b.M, b.r, target=0.9, layout=b.layout)
     bound = np.asarray(red.info["flexibility_bound"])
@@ -651,7 +652,7 @@ def test_reduction_reports_its_progress() -> None:
     b = block((30.0, 15.0))                            # sparse: 930 DOFs
     told: list[tuple[str, float]] = []
     modal_reduction(b.K, b.M, b.r, target=0.9, layout=b.layout, criterion="platform",
-                    platform_loads=_two_platforms(b).T, flexibility_tolerance=0.3,
+                    platform_loads=_two_platforms(b).T, platform_band=PlatformBand(tolerance=0.3),
                     progress=lambda message, fraction: told.append((message, fraction)))
     text = " | ".join(m for m, _ in told)
     assert "factorising the soil stiffness" in text
@@ -667,8 +668,8 @@ def test_platform_criterion_out_of_candidates_says_so(solver: str) -> None:
     b = block((30.0, 16.0), h=2.0)
     with pytest.raises(ReductionError, match="max_candidates = 60"):
         modal_reduction(b.K, b.M, b.r, target=0.9, layout=b.layout, criterion="platform",
-                        platform_loads=_two_platforms(b, half=2.0).T, band_hz=15.0,
-                        flexibility_tolerance=1e-9, max_candidates=60, solver=solver)
+                        platform_loads=_two_platforms(b, half=2.0).T,
+                        platform_band=PlatformBand(15.0, 1e-9), max_candidates=60, solver=solver)
 
 
 def test_ritz_bound_against_the_one_vector_galerkin_model() -> None:

@@ -935,6 +935,15 @@ def _static_augment(K: sp.sparray, M: sp.sparray, phi: np.ndarray,
 # the reduction
 
 
+@dataclass(frozen=True)
+class PlatformBand:
+    """The platform criterion's target (design §13.1): the platforms' dynamic flexibility
+    within ``tolerance`` of their static flexibility up to ``band_hz``."""
+
+    band_hz: float = 10.0
+    tolerance: float = 0.05
+
+
 def modal_reduction(K: sp.sparray, M: sp.sparray, r_x: np.ndarray,
                     C_boundary: sp.sparray | None = None, *, target: float = 0.95,
                     modes: int | None = None, max_candidates: int = 400,
@@ -942,8 +951,8 @@ def modal_reduction(K: sp.sparray, M: sp.sparray, r_x: np.ndarray,
                     static_loads: np.ndarray | None = None,
                     layout: DofLayout | None = None,
                     criterion: Criterion = "participation",
-                    platform_loads: np.ndarray | None = None, band_hz: float = 10.0,
-                    flexibility_tolerance: float = 0.05, solver: Solver = "krylov",
+                    platform_loads: np.ndarray | None = None,
+                    platform_band: PlatformBand = PlatformBand(), solver: Solver = "krylov",
                     progress: Progress = None) -> ModalBasis:
     """Reduce ``(K, M, C_boundary)`` to the retained modes (paper Eq. 1–3, design §2.1, §13).
 
@@ -957,12 +966,13 @@ def modal_reduction(K: sp.sparray, M: sp.sparray, r_x: np.ndarray,
 
     ``criterion = "platform"`` (design §13.1) needs ``platform_loads`` (``T_jᵀ``, ``n × s``):
     beyond the participation modes it keeps the modes (of any mirror subspace) that bring the
-    bound on the platforms' dynamic flexibility error up to ``band_hz`` within
-    ``flexibility_tolerance`` of their static flexibility, and it always applies the static
+    bound on the platforms' dynamic flexibility error up to ``platform_band.band_hz`` within
+    ``platform_band.tolerance`` of their static flexibility, and it always applies the static
     correction with ``platform_loads``. With ``platform_loads`` the summary (``info``) gives
     the static flexibility carried by the eigenmodes and by the whole basis.
     """
     t_start = time.perf_counter()
+    band_hz, flexibility_tolerance = platform_band.band_hz, platform_band.tolerance
     K, M = sp.csc_array(K), sp.csc_array(M)
     r_x = np.asarray(r_x, dtype=float)
     if criterion == "platform":
@@ -1185,8 +1195,8 @@ def reduce_soil(cfg: SystemConfig, soil: Any, readouts: dict[str, np.ndarray],
             max_candidates=red.max_candidates, damping_ratio=cfg.soil.damping.ratio,
             damping_frequencies=cfg.soil.damping.frequencies,
             static_loads=loads if red.corrected else None, layout=soil_layout(soil),
-            criterion=criterion, platform_loads=loads, band_hz=red.band_hz,
-            flexibility_tolerance=red.flexibility_tolerance, solver=red.solver,
+            criterion=criterion, platform_loads=loads,
+            platform_band=PlatformBand(red.band_hz, red.flexibility_tolerance), solver=red.solver,
             progress=progress,
         )
     except RuntimeError as error:       # PARDISO's Cholesky: K not positive definite
