@@ -31,16 +31,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 from numba import njit
 
+from rtdst.lab.limits import TableLimits
 from rtdst.solvers.newmark import average_acceleration_kinematics
 from rtdst.units import G
-
-if TYPE_CHECKING:
-    from rtdst.lab.base import Lab, TableLimits
 
 #: the return to the centre runs at this fraction of the velocity, acceleration and jerk limits
 RETURN_FRACTION = 0.1
@@ -228,12 +226,24 @@ class SafeStop:
         return StopPlan(rows, inside, note)
 
 
+class StoppableTable(Protocol):
+    """What the safe stop needs of a lab (:class:`rtdst.lab.base.Lab` is one): its reference
+    state ``(a, v, x)``, a command sent without the limit check, and the measurement after it."""
+
+    @property
+    def reference(self) -> tuple[float, float, float]: ...
+
+    def safe_command(self, step: int, acceleration: float) -> None: ...
+
+    def measure(self) -> Any: ...
+
+
 class LabStop:
     """The safe stop of a test through ``lab`` (the executive's ramp, design §9.4): planned
     from the lab's reference state when the test stops, sent by ``lab.safe_command``, with the
     achieved table acceleration of each command recorded in :attr:`planner` ``.buffer``."""
 
-    def __init__(self, lab: Lab, limits: TableLimits, dt: float) -> None:
+    def __init__(self, lab: StoppableTable, limits: TableLimits, dt: float) -> None:
         self.lab = lab
         self.planner = SafeStop(limits, dt)
         self.plan: StopPlan | None = None
