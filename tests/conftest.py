@@ -20,9 +20,12 @@ _made = pytest.StashKey[str]()
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """On the controlling process (not an xdist worker: workers inherit the environment)."""
+    """On the controlling process (not an xdist worker: workers inherit the environment).
+    Also a wide console (``COLUMNS``) for every process, so that no assertion on the command
+    line's output depends on the terminal, or lack of one, that rich finds."""
     if os.environ.get("PYTEST_XDIST_WORKER") or os.environ.get(_SESSION_CACHE):
         return
+    os.environ["COLUMNS"] = "200"
     path = tempfile.mkdtemp(prefix="rtdst-test-cache-")
     os.environ[_SESSION_CACHE] = os.environ["RTDST_CACHE_DIR"] = path
     config.stash[_made] = path
