@@ -28,25 +28,41 @@ DATA_SIZE = 256
 
 
 class PeerClient:
-    """A SimApp client: ``hello`` → ``send_id`` → ``send(action, values)`` / ``recv()``."""
+    """A SimApp client: ``hello`` → ``send_id`` → ``send(action, values)`` / ``recv()``.
 
-    def __init__(self, host: str, port: int, udp: bool = False, timeout: float = 5.0) -> None:
+    ``openfresco=True`` writes like OpenFresco's C socket library
+    (``SRC/simApplicationClient/c/tcp_socket.c``, ``udp_socket.c``): TCP without
+    ``TCP_NODELAY`` (Nagle's algorithm on), one write per message; UDP in datagrams of at
+    most ``datagram`` bytes; ``hello=False`` skips UDP's 1-byte hello."""
+
+    def __init__(self, host: str, port: int, udp: bool = False, timeout: float = 5.0, *,
+                 openfresco: bool = False, datagram: int = 9126, hello: bool = True) -> None:
         self.udp = udp
         self.addr = (host, port)
+        self.datagram = datagram
         if udp:
             self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             self.sock.settimeout(timeout)
             self.sock.connect(self.addr)
-            self.sock.send(b"a")
-            assert self.sock.recv(1) == b"b"
+            if hello:
+                self.sock.send(b"a")
+                assert self.sock.recv(1) == b"b"
         else:
             self.sock = socket.create_connection(self.addr, timeout=timeout)
-            self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            if not openfresco:
+                self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.data_size = DATA_SIZE
 
     def send_id(self, ctrl=CTRL, daq=DAQ, data_size=DATA_SIZE) -> None:
         self.data_size = data_size
-        self.sock.sendall(struct.pack("<11i", *ctrl, *daq, data_size))
+        self._write(struct.pack("<11i", *ctrl, *daq, data_size))
+
+    def _write(self, data: bytes) -> None:
+        if not self.udp:
+            self.sock.sendall(data)
+            return
+        for a in range(0, len(data), self.datagram):
+            self.sock.send(data[a:a + self.datagram])
 
     def pack(self, action: float, values=()) -> bytes:
         body = [float(action), *map(float, values)]
@@ -54,12 +70,14 @@ class PeerClient:
         return struct.pack(f"<{self.data_size}d", *body)
 
     def send(self, action: float, values=()) -> None:
-        self.sock.sendall(self.pack(action, values))
+        self._write(self.pack(action, values))
 
     def recv(self) -> tuple[float, ...]:
         n = 8 * self.data_size
-        if self.udp:
-            data = self.sock.recv(n + 1)
+        if self.udp:  # datagrams of any size, gathered
+            data = b""
+            while len(data) < n:
+                data += self.sock.recv(n + 1 - len(data))
         else:
             data = b""
             while len(data) < n:
@@ -176,11 +194,12 @@ class PeerServer(threading.Thread):
 
 
 def paced_client(host: str, port: int, rate_hz: float, steps: int, gaps=None,
-                 udp: bool = False) -> None:
+                 udp: bool = False, **kw) -> None:
     """Handshake, then ``steps`` trial/getDaq round trips at ``rate_hz`` (sleep, then spin
     the last millisecond to each deadline); before step ``k`` a pause of ``gaps[k]`` loop
-    periods (a sleep, after which the deadlines start again); then DIE."""
-    peer = PeerClient(host, port, udp)
+    periods (a sleep, after which the deadlines start again); then DIE. ``kw`` go to
+    :class:`PeerClient` (``openfresco``, ``datagram``, ``hello``)."""
+    peer = PeerClient(host, port, udp, **kw)
     peer.send_id()
     period = 1.0 / rate_hz
     t0 = time.perf_counter() + period

@@ -172,24 +172,49 @@ def test_udp_datagrams_are_answered_in_the_kernel(udp_pair):
     assert struct.unpack(f"<{ND}d", client.recv(NB + 1)) == (1.0, 2.0, 3.0, 0.0)
 
 
-def test_a_stranger_s_or_a_wrong_size_datagram_goes_to_python(udp_pair):
-    """A datagram from another address, or of the wrong size, is read and handed back with
-    its size and source (the client's update after it waits for the next call)."""
+def test_a_stranger_s_or_a_too_long_datagram_goes_to_python(udp_pair):
+    """A datagram from another address, or one past the message's end, is read and handed
+    back with its size (``ODD``) and source, the part of the message gathered so far kept
+    (the client's update after it waits for the next call)."""
     client, side, stranger, address = udp_pair
     stranger.sendto(msg(3, 9.0), address)
     client.send(msg(3, 1.0))
     time.sleep(0.01)
     assert side.serve() == fp.ODD_DATAGRAM
-    assert side.ist[fp.HAVE] == NB and side.path.source() == stranger.getsockname()
-    assert side.ist[fp.UPDATES] == 0
-    side.ist[fp.HAVE] = 0
+    assert side.ist[fp.ODD] == NB and side.path.source() == stranger.getsockname()
+    assert side.ist[fp.UPDATES] == 0 and side.ist[fp.HAVE] == 0
     assert side.serve(0.01) == fp.WAITED and side.fst[fp.TARGET] == 1.0
-    for size in (NB - 8, NB + 1):
-        client.send(msg(3, 2.0)[:size] if size < NB else msg(3, 2.0) + b"x")
-        time.sleep(0.01)
-        assert side.serve() == fp.ODD_DATAGRAM and side.ist[fp.HAVE] == size
-        assert side.path.source() == client.getsockname()
-        side.ist[fp.HAVE] = 0
+    client.send(msg(3, 2.0) + b"x")
+    time.sleep(0.01)
+    assert side.serve() == fp.ODD_DATAGRAM and side.ist[fp.ODD] == NB + 1
+    assert side.path.source() == client.getsockname()
+    client.send(msg(3, 2.0)[:8])  # a part, then a stranger, then a part too long
+    stranger.sendto(b"y" * 8, address)
+    client.send(msg(3, 2.0)[8:] + b"z")
+    time.sleep(0.01)
+    assert side.serve() == fp.ODD_DATAGRAM and side.path.source() == stranger.getsockname()
+    assert side.ist[fp.HAVE] == 8 and side.ist[fp.ODD] == 8
+    assert side.serve() == fp.ODD_DATAGRAM and side.ist[fp.ODD] == NB - 8 + 1
+    assert side.ist[fp.HAVE] == 8 and side.ist[fp.UPDATES] == 1  # only the first
+
+
+@pytest.mark.parametrize("datagram", [8, 12, NB])
+def test_a_message_in_datagrams_of_any_size_is_gathered_and_answered_in_that_size(
+        udp_pair, datagram):
+    """OpenFresco's and OpenSees' UDP sockets split a message into datagrams of a fixed
+    largest size (design §11.1): the parts are gathered into one message and the reply
+    goes out in datagrams of the size the request came in."""
+    client, side, stranger, address = udp_pair
+    for m in (msg(3, 1.5), msg(6)):
+        for a in range(0, NB, datagram):
+            client.send(m[a:a + datagram])
+    time.sleep(0.01)
+    assert side.serve() == fp.WAITED
+    assert side.ist[fp.UPDATES] == 1 and side.fst[fp.TARGET] == 1.5 and side.ist[fp.HAVE] == 0
+    assert side.ist[fp.DATAGRAM] == datagram
+    parts = [client.recv(NB + 1) for _ in range(-(-NB // datagram))]
+    assert [len(p) for p in parts] == [min(datagram, NB - a) for a in range(0, NB, datagram)]
+    assert struct.unpack(f"<{ND}d", b"".join(parts)) == (1.0, 2.0, 3.0, 0.0)
 
 
 def test_udp_anything_else_is_handed_back_whole(udp_pair):

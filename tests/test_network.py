@@ -187,6 +187,67 @@ def test_independent_peer_client_against_the_server(lockstep):
     assert np.all(record["phase"].values[5:] == 3)
 
 
+@pytest.fixture(scope="module")
+def lockstep_udp(folder, small):
+    server = Server(small, folder / "lockstep-udp-any", "--no-realtime", "--udp",
+                    "--timeout-ms", "3000")
+    yield server
+    server.stop()
+
+
+def _openfresco_steps(peer: PeerClient, steps: int) -> np.ndarray:
+    """``steps`` lockstep steps written as OpenFresco's generic client does — commitState,
+    setTrialResponse, getDaqResponse, each its own write, then a blocking read; the time of
+    each step (s)."""
+    out = np.zeros(steps)
+    for k in range(steps):
+        t0 = time.perf_counter()
+        if k:
+            peer.send(5, (0.0, 0.0, 0.1, (k - 1) / 1024))
+        peer.send(SET_TRIAL, (0.0, 0.0, 0.1, k / 1024))
+        peer.send(GET_DAQ)
+        daq = peer.recv()
+        out[k] = time.perf_counter() - t0
+        assert all(np.isfinite(daq[:15]))
+    return out
+
+
+@pytest.mark.parametrize("transport, kw", [
+    ("tcp", {}), ("udp", {"datagram": 512}), ("udp", {"datagram": 512, "hello": False})],
+    ids=["tcp-nagle", "udp-512", "udp-512-no-hello"])
+def test_an_openfresco_like_client_runs_lockstep_at_link_speed(request, transport, kw):
+    """A client that writes like OpenFresco's C library (Nagle on, one write per message;
+    UDP in 512-byte datagrams, with or without the hello): each step at link speed (median
+    ≤ 1 ms; with a delayed ACK it was 44 ms over TCP, and over UDP the server refused the
+    512-byte parts), the replies gathered from 512-byte datagrams, the session complete."""
+    server = request.getfixturevalue("lockstep" if transport == "tcp" else "lockstep_udp")
+    before = _session_count(server)
+    peer = PeerClient(HOST, server.port, transport == "udp", openfresco=True, **kw)
+    peer.send_id()
+    times = _openfresco_steps(peer, 200)
+    peer.send(DIE)
+    peer.close()
+    record = _wait_new_record(server, before)
+    assert record.attrs["completed"] == 1 and record.attrs["updates"] == 200
+    assert np.median(times) <= 1e-3, np.percentile(times, [50, 90, 99])
+
+
+def test_an_openfresco_like_client_runs_10_s_in_real_time_without_a_drop(folder, small):
+    """The same client (Nagle on, one write per message) paced at 1024 Hz for 10 s against
+    a real-time server with the default watchdog budget: no drop (before the immediate ACK
+    the watchdog dropped it after update 2)."""
+    from simapp_peer import paced_client
+
+    server = Server(small, folder / "realtime-openfresco", "--max-sessions", "1")
+    try:
+        paced_client(HOST, server.port, 1024.0, 10240, openfresco=True)
+        record = server.sessions(1)[0]
+    finally:
+        server.stop()
+    assert record.attrs["completed"] == 1, record.attrs["stopped_because"]
+    assert record.attrs["updates"] == 10240 and json.loads(record.attrs["watchdog"]) == []
+
+
 def _session_count(server: Server) -> int:
     return len(list(server.records.glob("session-*.nc")))
 

@@ -291,6 +291,9 @@ class NetworkLabConfig(_Section):
     ``url`` ``tcp://host:port`` or ``udp://host:port``; ``timeout_ms`` for each reply;
     ``data_size`` the minimum ``dataSize`` announced (OpenFresco's 256); ``ctrl`` what the
     trial response carries, ``daq`` what the DAQ reply carries; ``units`` on the wire.
+    UDP: ``udp_hello`` the 1-byte hello before the ID message (OpenFresco's and OpenSees'
+    clients send it), ``udp_datagram`` the largest datagram a message is split into
+    (OpenSees' 9126); replies of any datagram size are gathered (design §11.1).
     """
 
     url: Annotated[str, Field(pattern=r"^(tcp|udp)://[^:/\s]+:[0-9]{1,5}$")] = (
@@ -300,6 +303,8 @@ class NetworkLabConfig(_Section):
     ctrl: SimAppVectors = Field(default_factory=lambda: SimAppVectors(**_CTRL_DEFAULT))
     daq: SimAppVectors = Field(default_factory=lambda: SimAppVectors(**_DAQ_DEFAULT))
     units: WireUnits = Field(default_factory=WireUnits)
+    udp_hello: bool = True
+    udp_datagram: Annotated[int, Field(ge=8, le=65507)] = 9126
 
     @model_validator(mode="after")
     def _channels_fit_their_vectors(self) -> NetworkLabConfig:

@@ -47,7 +47,8 @@ class NetworkLab(Lab):
         cfg = config if config is not None else NetworkLabConfig()
         self.config = cfg.model_copy(update=overrides) if overrides else cfg
         self.url = self.config.url
-        self.link = ClientLink(self.url, self.config.timeout_ms * 1e-3)
+        self.link = ClientLink(self.url, self.config.timeout_ms * 1e-3,
+                               hello=self.config.udp_hello, datagram=self.config.udp_datagram)
         self.map: ChannelMap | None = None
         self._meas: Measurement | None = None
         self._ext = np.zeros(0)

@@ -2,11 +2,13 @@
 
 Between two controller ticks the real-time server (:mod:`~rtdst.lab.network.server`) waits in
 one call of :func:`serve_until`, a numba kernel that calls libc (``ppoll``, ``recvmsg``,
-``send``/``sendto``, ``clock_gettime``) through ctypes: over TCP a burst ``commitState,
+``send``/``sendto``, ``clock_gettime``, ``setsockopt`` for ``TCP_QUICKACK`` after each TCP
+read) through ctypes: over TCP a burst ``commitState,
 setTrialResponse, getDaqResponse`` is read with its kernel receive stamp, decoded in place and
 answered without returning to Python; over UDP each datagram is, once its source is the
-client's and its size a message's (anything else, :data:`ODD_DATAGRAM`, goes to Python: a
-stranger is refused with a message, a wrong size ends the session). The kernel handles only the
+client's (a message may come in datagrams of any size, gathered in the inbox; anything else,
+:data:`ODD_DATAGRAM`, goes to Python: a stranger is refused with a message, a datagram too
+long for the message ends the session). The kernel handles only the
 ordinary messages — the ignored actions (open, setup, execute, commitState), a finite
 ``setTrialResponse`` and ``getDaqResponse`` — and hands everything else back to the Python path
 *unconsumed*, at the front of the inbox: a garbled or unknown action, a non-finite command, the
@@ -41,8 +43,8 @@ AVAILABLE = sys.platform == "linux" and struct.calcsize("P") == 8
 # controller's (rtdst.lab.network.controller)
 (HAVE, HAS_UPDATE, T_DEAD, T_UPDATE, UPDATES, LATE, TICKS_SINCE_UPDATE, N_GAPS, LATE_NS, ARRIVAL,
  SENT, TICK, DEADLINE, RESUMED, T_START, OVERRUNS, LAB_CODE, GAP, PHASE_SEEN, PHASE_REF,
- PHASE_SUM, PHASE_N, PHASE_SHIFT) = range(23)
-N_STATE = 23
+ PHASE_SUM, PHASE_N, PHASE_SHIFT, DATAGRAM, ODD) = range(25)
+N_STATE = 25
 # float64 session state
 TARGET, PREV_TARGET, START, COMMAND = range(4)
 MAX_GAPS = 1000  # late gaps kept (ms)
@@ -56,6 +58,7 @@ _MSG_DONTWAIT = 0x40
 _CLOCK_REALTIME, CLOCK_MONOTONIC = 0, 1
 _IGNORED = (1.0, 2.0, 4.0, 5.0)  # open, setup, execute, commitState: nothing to do
 _TFD_NONBLOCK_CLOEXEC, _TFD_TIMER_ABSTIME = 0o4000 | 0o2000000, 1
+_IPPROTO_TCP, _TCP_QUICKACK = 6, 12
 
 
 def _libc_functions():
@@ -68,7 +71,9 @@ def _libc_functions():
             "clock_gettime": ([ctypes.c_int, size], ctypes.c_int),
             "read": ([ctypes.c_int, size, size], ssize),
             "timerfd_create": ([ctypes.c_int, ctypes.c_int], ctypes.c_int),
-            "timerfd_settime": ([ctypes.c_int, ctypes.c_int, size, size], ctypes.c_int)}
+            "timerfd_settime": ([ctypes.c_int, ctypes.c_int, size, size], ctypes.c_int),
+            "setsockopt": ([ctypes.c_int, ctypes.c_int, ctypes.c_int, size, ctypes.c_uint],
+                           ctypes.c_int)}
     out = []
     for name, (argtypes, restype) in spec.items():  # pointers passed as addresses (size_t)
         f = getattr(libc, name)
@@ -79,7 +84,7 @@ def _libc_functions():
 
 if AVAILABLE:
     (_ppoll, _recvmsg, _send, _sendto, _clock_gettime, _read, _timerfd_create,
-     _timerfd_settime) = _libc_functions()
+     _timerfd_settime, _setsockopt) = _libc_functions()
 
 
 @njit(cache=True, nogil=True)
@@ -151,8 +156,10 @@ def serve_until(deadline: int, fds: np.ndarray, inbox: np.ndarray,
     Python (:data:`FALLBACK`: the message at the front of the inbox, ``ist[HAVE]`` bytes
     there, came at ``ist[ARRIVAL]``; :data:`LISTENER`: a client at the listener ``fds[2]``;
     :data:`SEND_FAILED`: the reply's first ``ist[SENT]`` bytes went out; :data:`ODD_DATAGRAM`:
-    a datagram of ``ist[HAVE]`` bytes from another address or of the wrong size, read and
-    not handled, its source ``addr[:2]``).
+    a datagram of ``ist[ODD]`` bytes from another address or too long for the message begun
+    (``ist[HAVE]`` bytes of it in), read and not handled, its source ``addr[:2]``). Over UDP
+    a message may come in several datagrams, gathered in the inbox; the reply goes out in
+    datagrams of the size the client's message began with (``ist[DATAGRAM]``).
 
     ``fds`` is a ``struct pollfd[3]`` as int32 pairs ``[fd, events | revents << 16]``: the
     connection or UDP socket, the TCP listener, the tick timer (a periodic timerfd expiring
@@ -205,6 +212,9 @@ def serve_until(deadline: int, fds: np.ndarray, inbox: np.ndarray,
         msghdr[5] = control.size * 8
         msghdr[6] = 0
         n = _recvmsg(fds[0], msghdr.ctypes.data, _MSG_DONTWAIT)
+        if n > 0 and not udp:  # ACK at once, re-armed: Linux clears it (design §11.1)
+            ts[0] = 1
+            _setsockopt(fds[0], _IPPROTO_TCP, _TCP_QUICKACK, tsp, 4)
         now = now_ns(CLOCK_MONOTONIC, ts)
         stamp = 0
         if n > 0 and msghdr[5] >= 32 and control[1] == _SOL_SOCKET + (_SCM_TIMESTAMPNS << 32):
@@ -213,11 +223,16 @@ def serve_until(deadline: int, fds: np.ndarray, inbox: np.ndarray,
                                           ist[T_DEAD])
         if n <= 0:  # end of stream, reset, nothing after all: the Python path says which
             return FALLBACK
-        if udp and (n != nb or addr[0] != addr[2] or addr[1] != addr[3]):
-            ist[HAVE] = n
-            return ODD_DATAGRAM
+        if udp:  # a message may come in datagrams of any size (design §11.1)
+            if have + n > nb or addr[0] != addr[2] or addr[1] != addr[3]:
+                ist[ODD] = n
+                return ODD_DATAGRAM
+            if have == 0:
+                ist[DATAGRAM] = n  # the client's datagram size: the replies' too
         have += n
         ist[HAVE] = have
+        if have < nb:
+            continue
         k = 0
         while (k + 1) * nb <= have:
             values = inbox[k * nd:(k + 1) * nd]
@@ -230,9 +245,14 @@ def serve_until(deadline: int, fds: np.ndarray, inbox: np.ndarray,
             elif action == 6.0:
                 fill_reply(tx, ext, daq_dest, daq_factor, 0, tx.size)
                 sent = 0
-                if udp:  # a datagram goes whole or not at all
-                    s = _sendto(fds[0], tx.ctypes.data, nb, 0, addr.ctypes.data + 16, 16)
-                    sent = nb if s == nb else 0
+                if udp:  # in the client's datagram size, each whole or not at all
+                    dg = ist[DATAGRAM] if ist[DATAGRAM] > 0 else nb
+                    while sent < nb:
+                        m = min(dg, nb - sent)
+                        if _sendto(fds[0], tx.ctypes.data + sent, m, 0,
+                                   addr.ctypes.data + 16, 16) != m:
+                            break
+                        sent += m
                 else:
                     while sent < nb:
                         s = _send(fds[0], tx.ctypes.data + sent, nb - sent, 0)

@@ -1,9 +1,13 @@
 """Sockets of a SimApp link: URL, connect, exact-size send and receive (design §11.1, §11.5).
 
 TCP is a byte stream (a message is complete when its ``8·dataSize`` bytes are in; bytes
-beyond an expected reply are an oversized message); UDP keeps message boundaries (one
-datagram per message, split at 9126 bytes like OpenSees' ``UDP_Socket``), after the one-byte
-hello each way. ``TCP_NODELAY`` is set on every TCP socket (OpenSees leaves it off).
+beyond an expected reply are an oversized message). Over UDP a message is sent in datagrams
+of at most ``udp_datagram`` bytes (OpenSees' ``UDP_Socket``: 9126) and gathered from
+datagrams of any size (a datagram past the message's end is an oversized message), after
+the one-byte hello each way (optional: ``udp_hello``). Every TCP socket sets
+``TCP_NODELAY`` (OpenSees leaves it off) and acknowledges at once (``TCP_QUICKACK``,
+re-armed after each receive: Linux clears it), so that a peer which keeps Nagle's algorithm
+on and writes a step as several sends is not held up by a delayed ACK (design §11.1).
 
 Per step the client's socket is blocking with the kernel's own timeouts (``SO_RCVTIMEO``,
 ``SO_SNDTIMEO``): one system call per send and per receive. (A Python socket with a timeout
@@ -70,8 +74,26 @@ def is_loopback(host: str) -> bool:
         return host == "localhost"
 
 
+#: Linux's TCP_QUICKACK (absent from Python's socket module on other systems)
+TCP_QUICKACK = getattr(socket, "TCP_QUICKACK", None)
+
+
 def set_nodelay(sock: socket.socket) -> None:
+    """``TCP_NODELAY`` and an immediate ACK (:func:`quickack`) on a TCP socket."""
     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    quickack(sock)
+
+
+def quickack(sock: socket.socket) -> None:
+    """Acknowledge at once what has come and what comes next (Linux ``TCP_QUICKACK``; the
+    kernel falls back to delayed ACKs after it sends, so this is re-armed after every
+    receive). Without it a peer with Nagle's algorithm on waits up to 40 ms for the ACK of
+    its first write before its second goes out (design §11.1)."""
+    if TCP_QUICKACK is not None:
+        try:
+            sock.setsockopt(socket.IPPROTO_TCP, TCP_QUICKACK, 1)
+        except OSError:  # not a TCP socket (a socket pair in a test): nothing to acknowledge
+            pass
 
 
 def set_kernel_timeouts(sock: socket.socket, timeout_s: float) -> None:
@@ -84,21 +106,23 @@ def set_kernel_timeouts(sock: socket.socket, timeout_s: float) -> None:
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDTIMEO, tv)
 
 
-def udp_chunks(nbytes: int) -> list[tuple[int, int]]:
+def udp_chunks(nbytes: int, datagram: int = MAX_UDP_DATAGRAM) -> list[tuple[int, int]]:
     """``(start, stop)`` of the datagrams one message of ``nbytes`` travels in."""
-    return [(a, min(a + MAX_UDP_DATAGRAM, nbytes)) for a in range(0, nbytes, MAX_UDP_DATAGRAM)]
+    return [(a, min(a + datagram, nbytes)) for a in range(0, nbytes, datagram)]
 
 
 class ClientLink:
     """The numerical side's socket: blocking with a timeout, exact sizes, no allocation per
-    message beyond what the socket module does."""
+    message beyond what the socket module does. ``hello``/``datagram``: UDP's optional
+    1-byte hello and the largest datagram sent."""
 
-    def __init__(self, url: str, timeout_s: float) -> None:
+    def __init__(self, url: str, timeout_s: float, *, hello: bool = True,
+                 datagram: int = MAX_UDP_DATAGRAM) -> None:
         self.address = Address.parse(url)
         self.timeout_s = float(timeout_s)
+        self.hello = hello
+        self.datagram = int(datagram)
         self.sock: socket.socket | None = None
-        self._scratch = bytearray(MAX_UDP_DATAGRAM + 1)
-        self._scratch_view = memoryview(self._scratch)
         self._poll: select.poll | None = None
         self._chunks: list[tuple[int, int]] = []
 
@@ -109,10 +133,12 @@ class ClientLink:
                 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                 sock.settimeout(self.timeout_s)
                 sock.connect((a.host, a.port))
-                sock.send(UDP_HELLO)
-                reply = sock.recv(1)
-                if reply != UDP_REPLY:
-                    raise ProtocolError(f"{a}: the UDP hello got {reply!r}, expected {UDP_REPLY!r}")
+                if self.hello:
+                    sock.send(UDP_HELLO)
+                    reply = sock.recv(1)
+                    if reply != UDP_REPLY:
+                        raise ProtocolError(f"{a}: the UDP hello got {reply!r}, expected "
+                                            f"{UDP_REPLY!r}")
             else:
                 sock = socket.create_connection((a.host, a.port), timeout=self.timeout_s)
                 set_nodelay(sock)
@@ -130,13 +156,14 @@ class ClientLink:
 
     def send_id(self, sizes: Sizes) -> None:
         self.send(memoryview(sizes.encode()), ID_BYTES)
-        self._chunks = udp_chunks(sizes.nbytes)
+        self._chunks = udp_chunks(sizes.nbytes, self.datagram)
 
     def send(self, view: memoryview, nbytes: int) -> None:
         sock = self._require()
         try:
-            if self.address.udp and nbytes > MAX_UDP_DATAGRAM:
-                for a, b in udp_chunks(nbytes):
+            if self.address.udp and nbytes > self.datagram:
+                for a, b in (self._chunks if self._chunks and nbytes == self._chunks[-1][1]
+                             else udp_chunks(nbytes, self.datagram)):
                     sock.send(view[a:b])
             else:
                 sock.sendall(view[:nbytes] if len(view) != nbytes else view)
@@ -147,19 +174,19 @@ class ClientLink:
 
     def recv_into(self, view: memoryview, nbytes: int, step: int | None) -> None:
         """Exactly ``nbytes`` into ``view``; raises :class:`LinkLost`, :class:`LabTimeout` or
-        :class:`ProtocolError` (short or oversized datagram). Over UDP a ``view`` longer than
-        ``nbytes`` takes a one-datagram message directly (the spare byte shows an oversized
-        one)."""
+        :class:`ProtocolError` (oversized datagram). Over UDP the message is gathered from
+        datagrams of any size, straight into ``view``, which has a spare byte past
+        ``nbytes``: a datagram that runs past the message's end shows there."""
         sock = self._require()
         try:
             if self.address.udp:
-                if nbytes <= MAX_UDP_DATAGRAM and len(view) > nbytes:
-                    self._datagram(sock.recv_into(view), nbytes, step)
-                    return
-                for a, b in (self._chunks if nbytes > MAX_UDP_DATAGRAM else ((0, nbytes),)):
-                    got = sock.recv_into(self._scratch_view)
-                    self._datagram(got, b - a, step)
-                    view[a:b] = self._scratch_view[:got]
+                got = 0
+                while got < nbytes:
+                    got += sock.recv_into(view[got:] if got else view)
+                if got > nbytes:
+                    raise ProtocolError(f"oversized datagram from {self.address}: the "
+                                        f"message ran to {got} bytes, expected {nbytes}"
+                                        + _at(step))
             else:
                 got = 0
                 while got < nbytes:
@@ -169,17 +196,12 @@ class ClientLink:
                                        + (f" after {got} of {nbytes} bytes" if got else "")
                                        + _at(step))
                     got += n
+                quickack(sock)
         except (BlockingIOError, TimeoutError):
             raise LabTimeout(f"reply from {self.address}", self.timeout_s, step) from None
         except (ConnectionResetError, ConnectionRefusedError) as exc:
             raise LinkLost(f"the lab at {self.address} closed the connection ({exc})"
                            + _at(step)) from None
-
-    def _datagram(self, got: int, expected: int, step: int | None) -> None:
-        if got != expected:
-            kind = "short" if got < expected else "oversized"
-            raise ProtocolError(f"{kind} datagram from {self.address}: {got} bytes, expected "
-                                f"{expected}" + _at(step))
 
     def check_idle(self, step: int | None) -> None:
         """Before a request: nothing may be waiting. Bytes nobody asked for are an oversized

@@ -64,6 +64,7 @@ from rtdst.lab.network.controller import (
 from rtdst.lab.network.fastpath import (
     ARRIVAL,
     COMMAND,
+    DATAGRAM,
     GAP,
     HAVE,
     LAB_CODE,
@@ -71,6 +72,7 @@ from rtdst.lab.network.fastpath import (
     LATE_NS,
     MAX_GAPS,
     N_GAPS,
+    ODD,
     OVERRUNS,
     PHASE_SHIFT,
     SENT,
@@ -84,12 +86,13 @@ from rtdst.lab.network.fastpath import (
     record_update,
     serve_until,
 )
-from rtdst.lab.network.link import LinkLost, is_loopback, set_nodelay
+from rtdst.lab.network.link import LinkLost, is_loopback, quickack, set_nodelay
 from rtdst.lab.network.simapp import (
     ID_BYTES,
     MAX_UDP_DATAGRAM,
     REPLIES,
     SINGLE_GET,
+    UDP_REPLY,
     Action,
     Frame,
     HandshakeMismatch,
@@ -307,6 +310,7 @@ class LabServer:
         self.interrupted = False
         self.scheduling = ""
         self._lab: Lab | None = None
+        self._pending_id: bytes | None = None  # a UDP client's ID that came without hello
 
     # ------------------------------------------------------------------ socket
     def bind(self) -> tuple[str, int]:
@@ -403,7 +407,9 @@ class LabServer:
         return not self.opt.allow or host in self.opt.allow
 
     def _wait_for_client(self):
-        """``(conn, peer)`` for TCP, ``(None, peer)`` for UDP after the hello; None if refused."""
+        """``(conn, peer)`` for TCP, ``(None, peer)`` for UDP after the hello (answered) or
+        the ID message itself (kept for the handshake: the hello is optional); None if
+        refused."""
         sock = self.sock
         if self.opt.udp:
             sock.setblocking(True)  # a session leaves it non-blocking
@@ -411,11 +417,15 @@ class LabServer:
             if not self._allowed(peer[0]):
                 self.log(f"refused {peer[0]}:{peer[1]}: not in the allow-list")
                 return None
+            if len(data) == ID_BYTES:  # a client that skips the hello (design §11.1)
+                self._pending_id = data
+                return None, peer
             if len(data) != 1:
                 self.log(f"ignored a {len(data)}-byte datagram from {peer[0]}:{peer[1]} "
-                         "(no session open; a SimApp UDP client starts with a 1-byte hello)")
+                         "(no session open; a SimApp UDP client starts with a 1-byte hello "
+                         "or its ID message)")
                 return None
-            sock.sendto(b"b", peer)
+            sock.sendto(UDP_REPLY, peer)
             return None, peer
         conn, peer = sock.accept()
         if not self._allowed(peer[0]):
@@ -543,6 +553,7 @@ class _Session:
             if n == 0:
                 raise LinkLost("client closed the connection" + (
                     f" after {got} of {nbytes} bytes (short message)" if got else ""))
+            quickack(self.conn)
             got += n
 
     @property
@@ -619,9 +630,13 @@ class _Session:
 
     def _handshake(self) -> None:
         o = self.opt
+        pending, self.srv._pending_id = self.srv._pending_id, None
         buf = bytearray(ID_BYTES)
-        self._recv_exact(memoryview(buf), ID_BYTES,
-                         time.perf_counter_ns() + int(o.timeout_s * 1e9))
+        if pending is not None:  # came without hello (UDP)
+            buf[:] = pending
+        else:
+            self._recv_exact(memoryview(buf), ID_BYTES,
+                             time.perf_counter_ns() + int(o.timeout_s * 1e9))
         sizes = Sizes.decode(buf)
         expected = self.map.sizes
         self.summary.sizes = sizes.describe()
@@ -684,6 +699,7 @@ class _Session:
                 raise LinkLost("client closed the connection" + (
                     f" in the middle of a message ({have} of {nb} bytes: short message)"
                     if have else " without DIE"))
+            quickack(sock)
             ist[HAVE] = have + n
             updated |= self._handle_inbox(arrival_time(anc, int(ist[T_DEAD])))
             if have + n < cap:  # the read took everything there was
@@ -707,20 +723,34 @@ class _Session:
         return updated
 
     def _drain_udp(self) -> bool:
-        nb, sock, frame = self.sizes.nbytes, self._sock, self._inbox[0]
+        """One read per datagram; a message may come in several (gathered in the inbox, the
+        first one's size kept for the reply, design §11.1)."""
+        nb, sock, frame, ist = self.sizes.nbytes, self._sock, self._inbox[0], self.ist
         updated = False
         for _ in range(_MAX_READS * _INBOX):
+            have = int(ist[HAVE])
             try:
-                n, anc, _, peer = sock.recvmsg_into((self._inbox_view,), _ANC)
+                n, anc, _, peer = sock.recvmsg_into((self._inbox_view[have:],), _ANC)
             except BlockingIOError:
                 break
             if peer != self.peer:
                 self._stranger(peer, n)
                 continue
-            if n != nb:
-                raise _wrong_size(n, nb)
-            updated |= self._handle(frame, arrival_time(anc, int(self.ist[T_DEAD])))
+            if have + n > nb:
+                raise _wrong_size(have + n, nb)
+            if not have:
+                ist[DATAGRAM] = n
+            ist[HAVE] = have + n
+            if have + n == nb:
+                ist[HAVE] = 0
+                updated |= self._handle(frame, arrival_time(anc, int(ist[T_DEAD])))
         return updated
+
+    def _send_udp(self, view: memoryview) -> None:
+        """``view`` to the client in datagrams of the size its messages came in."""
+        size = int(self.ist[DATAGRAM]) or self.sizes.nbytes
+        for a in range(0, len(view), size):
+            self.srv.sock.sendto(view[a:a + size], self.peer)
 
     def _handle(self, frame: Frame, arrival: int) -> bool:
         action = frame.action()
@@ -746,7 +776,7 @@ class _Session:
         fill_reply(tx.values, self.ext, self.map.daq_dest, self.map.daq_factor, keep.start,
                    keep.stop)  # stiffness, damping, mass: none to offer (zeros)
         if self.udp:
-            self.srv.sock.sendto(tx.view, self.peer)
+            self._send_udp(tx.view)
         else:
             self.conn.sendall(tx.view)
         self.ist[T_DEAD] = time.perf_counter_ns()  # the client cannot answer before this
@@ -918,7 +948,7 @@ class _Session:
             self._refuse()
         elif code == fastpath.SEND_FAILED:
             if self.udp:
-                self.srv.sock.sendto(self.tx.view, self.peer)
+                self._send_udp(self.tx.view[int(self.ist[SENT]):])
             else:
                 self.conn.sendall(self.tx.view[int(self.ist[SENT]):])
             self.ist[T_DEAD] = time.perf_counter_ns()
@@ -926,13 +956,12 @@ class _Session:
             self._handle_inbox(int(self.ist[ARRIVAL]))
             self._drain()
         elif code == fastpath.ODD_DATAGRAM:
-            n, nb = int(self.ist[HAVE]), self.sizes.nbytes
-            self.ist[HAVE] = 0
+            n, nb = int(self.ist[ODD]), self.sizes.nbytes
             source = self._compiled.source()
             if source != self.peer:
                 self._stranger(source, n)
             else:
-                raise _wrong_size(n, nb)
+                raise _wrong_size(int(self.ist[HAVE]) + n, nb)
 
     def _ramp_to_rest(self) -> str:
         """Bring the table from its last command to exactly zero (paced in real time)."""
