@@ -108,13 +108,14 @@ class PeerServer(threading.Thread):
     """A SimApp site server on 127.0.0.1 for one client. Replies to getDaqResponse with
     ``daq(k)`` (a function of the number of trials so far); records every message.
 
-    ``close_after``: close the connection after that many trials; ``reply_nan_at``: a NaN
+    ``close_after``: close the connection after that many trials (``reset``: with a reset,
+    as the kernel does for a killed process with unread bytes); ``reply_nan_at``: a NaN
     in the reply to that trial; ``oversize_at``: (UDP) a reply one double too long;
     ``silent_at``: never answer that trial.
     """
 
     def __init__(self, udp: bool = False, daq=None, close_after=None, reply_nan_at=None,
-                 oversize_at=None, silent_at=None) -> None:
+                 oversize_at=None, silent_at=None, reset=False) -> None:
         super().__init__(daemon=True)
         self.udp = udp
         kind = socket.SOCK_DGRAM if udp else socket.SOCK_STREAM
@@ -126,7 +127,7 @@ class PeerServer(threading.Thread):
         self.port = self.sock.getsockname()[1]
         self.daq = daq or (lambda k: [float(k)] * sum(DAQ))
         self.close_after, self.reply_nan_at = close_after, reply_nan_at
-        self.oversize_at, self.silent_at = oversize_at, silent_at
+        self.oversize_at, self.silent_at, self.reset = oversize_at, silent_at, reset
         self.id: tuple[int, ...] = ()
         self.messages: list[tuple[float, ...]] = []
         self.error: BaseException | None = None
@@ -164,6 +165,12 @@ class PeerServer(threading.Thread):
             if action == SET_TRIAL:
                 trials += 1
                 if self.close_after is not None and trials > self.close_after:
+                    if conn is not None and self.reset:  # SO_LINGER 0: close sends RST
+                        conn.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER,
+                                        struct.pack("ii", 1, 0))
+                    elif conn is not None:  # orderly: read the step's request, then FIN
+                        self._read(conn, 8 * size)
+                        conn.shutdown(socket.SHUT_RDWR)
                     (conn or self.sock).close()
                     return
             elif action == GET_DAQ:

@@ -204,7 +204,7 @@ def test_a_message_in_datagrams_of_any_size_is_gathered_and_answered_in_that_siz
     """OpenFresco's and OpenSees' UDP sockets split a message into datagrams of a fixed
     largest size (design §11.1): the parts are gathered into one message and the reply
     goes out in datagrams of the size the request came in."""
-    client, side, stranger, address = udp_pair
+    client, side, _, _ = udp_pair
     for m in (msg(3, 1.5), msg(6)):
         for a in range(0, NB, datagram):
             client.send(m[a:a + datagram])

@@ -471,6 +471,29 @@ def test_client_faults_with_a_peer_server(fault, error, match):
     lab.close()
 
 
+@pytest.mark.parametrize("reset", [False, True], ids=["closed", "reset"])
+def test_ping_exits_4_when_the_server_drops_the_link_mid_way(tmp_path, reset):
+    """`rtdst lab ping` against a server that drops the link after 36 of 100 round trips:
+    exit 4 (lab failure), said on screen, the figures still written; a reset connection is
+    named a reset, an orderly close points at the lab's record (its watchdog)."""
+    peer = PeerServer(close_after=36, reset=reset)
+    peer.start()
+    out = tmp_path / "ping.json"
+    result = CliRunner().invoke(app, ["lab", "ping", f"tcp://{HOST}:{peer.port}", "--count",
+                                      "100", "--rate", "512", "--json", str(out)],
+                                env={"COLUMNS": "200"})
+    peer.join(10)
+    assert result.exit_code == 4, result.output
+    text = " ".join(result.output.split())
+    assert "the link failed: 36 of 100 round trips" in text, text
+    if reset:
+        assert "reset the connection" in text and "watchdog" not in text
+    else:
+        assert "closed the connection" in text and "watchdog" in text
+    figures = json.loads(out.read_text())
+    assert figures["round_trips"] == 36 and figures["lost"]
+
+
 def test_connection_refused_is_named():
     lab = NetworkLab(url="tcp://127.0.0.1:9")
     with pytest.raises(LabError, match=r"connection refused by tcp://127\.0\.0\.1:9"):

@@ -136,7 +136,8 @@ def ping(
     cpus_awake: CpusAwakeOpt = True,
     set_: SetOpt = None,
 ) -> None:
-    """Handshake and round trips with a zero command: latency table and channel sizes."""
+    """Handshake and round trips with a zero command: latency table and channel sizes. Exits
+    4 (lab failure) when any round trip was lost or the link dropped."""
     from rtdst.lab.base import LabError
     from rtdst.lab.network import ping as run_ping
 
@@ -160,3 +161,6 @@ def ping(
 
         write_text(json_out, json.dumps(result, indent=2))
         console.print(f"wrote {json_out}")
+    if result["lost"] is not None or result["round_trips"] < count:
+        fail(f"the link failed: {result['round_trips']} of {count} round trips, then "
+             f"{result['lost'] or result['stopped_because']}", exitcodes.LAB_FAILURE)

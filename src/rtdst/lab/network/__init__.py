@@ -10,7 +10,7 @@
 
 from rtdst.lab.network.channels import ChannelMap
 from rtdst.lab.network.client import NetworkLab, ping
-from rtdst.lab.network.link import Address, LinkLost
+from rtdst.lab.network.link import Address, LinkLost, LinkReset
 from rtdst.lab.network.server import LabServer, ServeOptions, SessionSummary
 from rtdst.lab.network.simapp import Action, HandshakeMismatch, ProtocolError, Sizes
 
@@ -21,6 +21,7 @@ __all__ = [
     "HandshakeMismatch",
     "LabServer",
     "LinkLost",
+    "LinkReset",
     "NetworkLab",
     "ProtocolError",
     "ServeOptions",

@@ -27,7 +27,7 @@ from rtdst.config.schema import NetworkLabConfig
 from rtdst.lab.base import Lab, LabError, LabSetup, Measurement
 from rtdst.lab.network import channels
 from rtdst.lab.network.channels import ChannelMap
-from rtdst.lab.network.link import ClientLink, LinkLost
+from rtdst.lab.network.link import ClientLink, LinkLost, LinkReset
 from rtdst.lab.network.simapp import Action, Frame
 from rtdst.realtime.executive import prefaulted, timing_stats
 
@@ -143,8 +143,9 @@ class NetworkLab(Lab):
                                "names any mismatch")
                 self._lost = str(exc)
                 raise exc from None
-            exc = LinkLost(f"{exc}; the lab side's session record says why (its watchdog "
-                           "drops the link when updates come late beyond its budget)")
+            if not isinstance(exc, LinkReset):  # an orderly close: the lab chose it
+                exc = LinkLost(f"{exc}; the lab side's session record says why (its watchdog "
+                               "drops the link when updates come late beyond its budget)")
             self._lost = str(exc)
             raise exc from None
         except LabError as exc:

@@ -37,6 +37,16 @@ class LinkLost(LabError):
     """The other end closed the connection or vanished."""
 
 
+class LinkReset(LinkLost):
+    """The other end reset the connection (its process ended or was killed, or its machine
+    dropped the connection): not an orderly close, nor the lab's watchdog."""
+
+
+def _reset(address: Address, exc: OSError, step: int | None) -> LinkReset:
+    return LinkReset(f"the lab at {address} reset the connection ({exc}): its process ended "
+                     "or was killed, or its machine dropped the connection" + _at(step))
+
+
 @dataclass(frozen=True)
 class Address:
     """A parsed ``tcp://host:port`` or ``udp://host:port``."""
@@ -167,7 +177,9 @@ class ClientLink:
                     sock.send(view[a:b])
             else:
                 sock.sendall(view[:nbytes] if len(view) != nbytes else view)
-        except (BrokenPipeError, ConnectionResetError, ConnectionRefusedError) as exc:
+        except ConnectionResetError as exc:
+            raise _reset(self.address, exc, None) from None
+        except (BrokenPipeError, ConnectionRefusedError) as exc:
             raise LinkLost(f"the lab at {self.address} closed the connection ({exc})") from None
         except (BlockingIOError, TimeoutError):
             raise LabTimeout(f"room to send to {self.address}", self.timeout_s) from None
@@ -199,7 +211,9 @@ class ClientLink:
                 quickack(sock)
         except (BlockingIOError, TimeoutError):
             raise LabTimeout(f"reply from {self.address}", self.timeout_s, step) from None
-        except (ConnectionResetError, ConnectionRefusedError) as exc:
+        except ConnectionResetError as exc:
+            raise _reset(self.address, exc, step) from None
+        except (BrokenPipeError, ConnectionRefusedError) as exc:
             raise LinkLost(f"the lab at {self.address} closed the connection ({exc})"
                            + _at(step)) from None
 
@@ -212,7 +226,9 @@ class ClientLink:
             peek = self.sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT)
         except BlockingIOError:
             return
-        except (ConnectionResetError, ConnectionRefusedError) as exc:
+        except ConnectionResetError as exc:
+            raise _reset(self.address, exc, step) from None
+        except ConnectionRefusedError as exc:
             raise LinkLost(f"the lab at {self.address} closed the connection ({exc})"
                            + _at(step)) from None
         if not peek:
