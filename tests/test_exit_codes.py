@@ -165,3 +165,33 @@ def test_sigterm_and_sighup_during_a_real_time_test_stop_it_safely(env, small, t
     assert 300 <= ds.sizes["time"] < 3 * 512  # the signal came during step 300 or later
     assert ds.sizes["stop_time"] > 0 and ds["stop_command"].values[-1] == 0.0
     assert "Traceback" not in stderr
+
+
+def test_a_site_whose_table_acceleration_reads_constant_keeps_its_files(env, small, tmp_path):
+    """A replayed site whose table accelerometer reads a constant: the delay estimate cannot
+    be computed ("a signal is constant"); the test's file and summary are written, the delay
+    recorded as unavailable with that reason, and the exit code is the test's own (0)."""
+    import json
+
+    import numpy as np
+
+    from rtdst.results import save
+
+    first = tmp_path / "ideal.nc"
+    done = _rtdst(env, "test", str(small), "--no-realtime", "--lab", "ideal", "--duration",
+                  "0.5", "--out", str(first))
+    assert done.returncode == 0, done.stderr
+    ds = open_result(first).load()
+    ds["table_achieved"][:] = 0.25  # a stuck accelerometer
+    stuck = save(ds, tmp_path / "stuck.nc")
+    out, summary = tmp_path / "replayed.nc", tmp_path / "replayed.json"
+    run = _rtdst(env, "test", str(small), "--no-realtime", "--duration", "0.5", "--set",
+                 "test.lab='replay'", "--set", f"test.replay_file='{stuck}'", "--out", str(out),
+                 "--summary", str(summary))
+    assert run.returncode == exitcodes.COMPLETE, (run.stdout, run.stderr)
+    back = open_result(out)
+    assert attr_flag(back, "completed") and np.isnan(back.attrs["delay_xcorr_ms"])
+    why = json.loads(summary.read_text())["unavailable"]["delay_xcorr_ms"]
+    assert "a signal is constant: no delay can be estimated" in why
+    assert "delay by cross-correlation of command and table: unavailable" in " ".join(
+        run.stdout.split())

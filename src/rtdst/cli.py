@@ -375,26 +375,52 @@ def run_test_command(
 
 
 def _report_test(ts: Any, sim: Any, cfg: SystemConfig, summary: Path | None) -> None:
-    """Print the test's peaks, comparison and timing; write its summary JSON."""
+    """Print the test's peaks, comparison and timing; write its summary JSON — first what
+    needs no post-processing (the stop, the timing), then again with every metric, each one
+    that cannot be computed recorded as ``{"unavailable": reason}`` (design §9.2)."""
     from rtdst.results import compare, criteria_block, peaks, write_summary
 
-    result = peaks(ts)
-    comparison = compare(ts, sim) if ts.sizes["time"] > 1 else {}
     timing = json.loads(ts.attrs["timing"])
-    console.print(_peaks_table(result, f"test peaks — {ts.attrs['record']} "
-                                       f"(PGA {ts.attrs['pga_g']:.3g} g), lab {cfg.test.lab}, "
-                                       f"coupling {cfg.test.coupling} "
-                                       f"(spectral radius {ts.attrs['spectral_radius']:.5f})"))
-    if comparison:
-        console.print(_comparison_table(comparison, "test vs monolithic numerical simulation"))
-        console.print(_criteria_line(criteria_block(ts, sim)))
-    console.print(_timing_table(timing))
-    console.print(f"delay by cross-correlation of command and table: "
-                  f"{ts.attrs['delay_xcorr_ms']:.2f} ms; stopped: {ts.attrs['stopped_because']}")
+    unavailable = json.loads(str(ts.attrs.get("unavailable", "{}")))
+    base = {"stopped_because": ts.attrs["stopped_because"],
+            "completed": bool(ts.attrs.get("completed", True)), "timing": timing,
+            "unavailable": unavailable}
     if summary is not None:
-        write_summary({**result, "comparison": comparison, "timing": timing,
-                       "numerical": peaks(sim), "criteria": criteria_block(ts, sim)},
-                      summary)
+        write_summary(base, summary)
+
+    def metric(name: str, compute: Callable[[], Any]) -> Any:
+        try:
+            return compute()
+        except (ValueError, KeyError, ZeroDivisionError, IndexError) as exc:
+            unavailable[name] = f"{type(exc).__name__}: {exc}"
+            return {"unavailable": unavailable[name]}
+
+    result = metric("peaks", lambda: peaks(ts))
+    comparison = (metric("comparison", lambda: compare(ts, sim)) if ts.sizes["time"] > 1
+                  else {})
+    crit = metric("criteria", lambda: criteria_block(ts, sim)) if comparison else {}
+    if "unavailable" not in result:
+        console.print(_peaks_table(result, f"test peaks — {ts.attrs['record']} (PGA "
+                                           f"{ts.attrs['pga_g']:.3g} g), lab {cfg.test.lab}, "
+                                           f"coupling {cfg.test.coupling} (spectral radius "
+                                           f"{ts.attrs['spectral_radius']:.5f})"))
+    if comparison and "unavailable" not in comparison:
+        console.print(_comparison_table(comparison, "test vs monolithic numerical simulation"))
+        if "unavailable" not in crit:
+            console.print(_criteria_line(crit))
+    console.print(_timing_table(timing))
+    delay = float(ts.attrs["delay_xcorr_ms"])
+    delay_text = (f"{delay:.2f} ms" if math.isfinite(delay) else
+                  f"unavailable ({unavailable.get('delay_xcorr_ms', 'not computed')})")
+    console.print(f"delay by cross-correlation of command and table: {delay_text}; stopped: "
+                  f"{ts.attrs['stopped_because']}", markup=False)
+    for name, why in unavailable.items():
+        if name != "delay_xcorr_ms":
+            console.print(f"{name}: unavailable ({why})", markup=False)
+    if summary is not None:
+        write_summary({**result, **base, "comparison": comparison,
+                       "numerical": metric("numerical", lambda: peaks(sim)),
+                       "criteria": crit}, summary)
         console.print(f"wrote {summary}")
 
 

@@ -15,6 +15,8 @@ the acceleration, 1 braking to rest, 2 return to the centre) — empty when the 
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from rtdst.lab.stopping import ACHIEVED, CMD, DISP, PHASE, VEL
@@ -142,10 +144,16 @@ def _meta(test: PartitionedTest, rec: np.ndarray) -> dict[str, object]:
     done = rec.shape[0]
     col = test.cols.fixed
     sent, achieved = rec[:, col("sent")], rec[:, col("achieved")]
-    delay = (estimate_delay_xcorr(sent, achieved, test.dt, max_delay=0.1)
-             if done > 16 and np.any(sent) else 0.0)
+    unavailable: dict[str, str] = {}
+    try:
+        delay = (estimate_delay_xcorr(sent, achieved, test.dt, max_delay=0.1)
+                 if done > 16 and np.any(sent) else 0.0)
+    except ValueError as exc:  # a metric that cannot be computed (design §9.2): said why
+        delay = float("nan")
+        unavailable["delay_xcorr_ms"] = str(exc)
     phys = test.physical
     return {
+        "unavailable": json.dumps(unavailable),
         "solver": "partitioned branch-mode loop (paper §3.4)",
         "order": "reduced",
         "integrator": "newmark (beta=0.25, gamma=0.5) for the numerical buildings; "
