@@ -319,12 +319,9 @@ def test_client_size_mismatch_is_named_on_both_sides(lockstep, small):
     lab = NetworkLab(cfg.model_copy(update={"daq": cfg.daq.model_copy(update={"force": []})}),
                      url=lockstep.url)
     before = _session_count(lockstep)
-    lab.open(LabSetup(1 / 1024, 4, 10))
-    with pytest.raises(LinkLost, match=r"closed the connection.* at step 0; the lab dropped "
+    with pytest.raises(LinkLost, match=r"(closed|reset) the connection.*; the lab dropped "
                                        r"the link before its first reply"):
-        lab.command(0, 0.0)
-    with pytest.raises(LinkLost, match=r"link .* is lost"):
-        lab.safe_command(1, 0.0)
+        lab.open(LabSetup(1 / 1024, 4, 10))  # its round trips before the clock
     lab.close()
     record = _wait_new_record(lockstep, before)
     assert "sizeDaq[force] = 0 (expected 4)" in record.attrs["stopped_because"]
@@ -378,8 +375,9 @@ def test_client_against_an_independent_peer_server(udp):
         assert m[1] == pytest.approx(x[k]) and m[2] == pytest.approx(v[k])
         assert m[3] == pytest.approx(commands[k] / g) and m[4] == pytest.approx(k * dt)
     actions = [int(m[0]) for m in peer.messages]
-    assert actions == [1, 3, 6, 5, 3, 6, 5, 3, 6, 5, 99]  # open … commit k−1 before trial k
-    assert peer.messages[3][1:5] == trials[0][1:5]
+    # open, getDaq round trips before the clock, then commit k−1 before trial k
+    assert actions == [1] + [6] * 16 + [3, 6, 5, 3, 6, 5, 3, 6, 5, 99]
+    assert peer.messages[19][1:5] == trials[0][1:5]
 
 
 @pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler (cc)")

@@ -53,9 +53,10 @@ def serve(
     realtime: Annotated[bool, typer.Option(
         help="Run the table on the server's clock with the predictor–corrector; off: one "
              "table step per update (rehearsal, reproduces an in-process test).")] = True,
-    budget: Annotated[float, typer.Option(
-        help="Loop periods without an update before the watchdog ramps the table down.")]
-    = 3.0,
+    budget: Annotated[float | None, typer.Option(
+        help="Loop periods without an update before the watchdog ramps the table down "
+             "(default: 25 ms or 3 periods, the longer; a lab link on dedicated machines: "
+             "3).")] = None,
     timeout_ms: Annotated[float, typer.Option(
         help="Longest wait for the handshake and the first update (and for any update "
              "without --realtime).")] = 5000.0,
@@ -109,8 +110,10 @@ def serve(
         fail(f"cannot bind {host}:{port}: {error}", exitcodes.BAD_INPUT)
     server.prepare()
     scheme = "udp" if udp else "tcp"
-    mode = (f"real time, controller {options.controller_rate:g} Hz, watchdog {budget:g} loop "
-            "periods" if realtime else "lockstep (no clock)")
+    mode = (f"real time, controller {options.controller_rate:g} Hz, watchdog "
+            f"{options.budget_periods:g} loop periods "
+            f"({options.budget_periods * options.loop_dt * 1e3:.3g} ms)" if realtime
+            else "lockstep (no clock)")
     print(f"listening on {scheme}://{bound_host}:{bound_port}", flush=True)
     log(f"lab {lab!r} for {building.name} ({building.n} floors), loop {cfg.analysis.rate_hz:g}"
         f" Hz, {mode}; sizes {channel_map.sizes.describe()}; records in {records}")

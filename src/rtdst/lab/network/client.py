@@ -32,6 +32,7 @@ from rtdst.lab.network.simapp import Action, Frame
 from rtdst.realtime.executive import prefaulted, timing_stats
 
 _SPARE_STEPS = 1 << 16  # room for the ramp-down after the planned steps
+_WARM_ROUND_TRIPS = 16  # getDaqResponse round trips before the clock (design §11.2)
 
 
 class NetworkLab(Lab):
@@ -112,9 +113,24 @@ class NetworkLab(Lab):
             self._tx.set_action(Action.OPEN)
             self.link.send(self._tx.view, nb)
             self._tx.set_action(Action.SET_TRIAL_RESPONSE)
-        except LabError:
+            self._warm_link(nb)
+        except LabError as exc:
             self.link.close()
+            if isinstance(exc, LinkLost):
+                raise LinkLost(f"{exc}; the lab dropped the link before its first reply — "
+                               f"does it expect these sizes ({sizes.describe()})? its log "
+                               "names any mismatch") from None
             raise
+
+    def _warm_link(self, nb: int) -> None:
+        """Round trips of getDaqResponse alone (no table command, nothing counted) before
+        the clock starts: the first waits for the lab side to finish opening its session,
+        the rest bring both ends' code paths and caches in, so that the loop's first steps
+        run at link speed (design §11.2)."""
+        get = self._burst_view[2 * nb:]
+        for _ in range(_WARM_ROUND_TRIPS):
+            self.link.send(get, nb)
+            self.link.recv_into(self._rx_view, nb, None)
 
     def warmup(self) -> None:
         super().warmup()

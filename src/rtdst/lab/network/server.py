@@ -114,9 +114,15 @@ _TIMESPEC = struct.Struct("@ll")
 _ANC = socket.CMSG_SPACE(_TIMESPEC.size)
 
 
+#: the watchdog's default budget: this many seconds, or 3 loop periods when longer (design
+#: §11.8: a loopback session on a shared 2-core machine has gaps up to ~10 ms)
+DEFAULT_BUDGET_S = 0.025
+
+
 @dataclass
 class ServeOptions:
-    """How the server runs (see module doc). ``loop_dt`` the numerical side's step (s)."""
+    """How the server runs (see module doc). ``loop_dt`` the numerical side's step (s);
+    ``budget_periods`` ``None``: :data:`DEFAULT_BUDGET_S` or 3 periods, the longer."""
 
     loop_dt: float
     host: str = "127.0.0.1"
@@ -125,7 +131,7 @@ class ServeOptions:
     allow: tuple[str, ...] = ()
     realtime: bool = True
     controller_rate: float | None = None
-    budget_periods: float = 3.0
+    budget_periods: float | None = None
     late_periods: float = 1.5
     ramp_down: float = 0.5
     timeout_s: float = 5.0
@@ -145,6 +151,8 @@ class ServeOptions:
             raise ValueError(f"controller rate {rate:g} Hz must be a whole multiple of the loop"
                              f" rate {1 / self.loop_dt:g} Hz")
         self.controller_rate = float(rate)
+        if self.budget_periods is None:
+            self.budget_periods = max(3.0, DEFAULT_BUDGET_S / self.loop_dt)
         if not 1.0 <= self.late_periods < self.budget_periods:
             raise ValueError(f"need 1 ≤ late_periods ({self.late_periods}) < budget_periods "
                              f"({self.budget_periods})")
