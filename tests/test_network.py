@@ -791,3 +791,54 @@ def socket_pair():
     b, _ = listener.accept()
     listener.close()
     return a, b
+
+
+# ------------------------------------------------------------------ which side guards what
+@pytest.fixture(scope="module")
+def el_centro(folder) -> Path:
+    """The paper's system with its defaults (El Centro, whole record), 2-D on a 2 m mesh."""
+    path = folder / "el_centro.toml"
+    path.write_text(paper_template().replace("dimension = 3 ", "dimension = 2 ").replace(
+        "element_size = 1.0 ", "element_size = 2.0 "))
+    return path
+
+
+def _max_table_displacement(record) -> float:
+    return float(np.abs(record["table_displacement"].values).max())
+
+
+@pytest.mark.parametrize("limited", ["none", "client", "lab"])
+def test_the_stroke_is_guarded_on_the_motion_the_table_makes(folder, el_centro, limited):
+    """The whole El Centro record over loopback (lockstep) with the defaults completes: the
+    numerical side checks its limits on the command through the table's high-pass (the
+    identified table model's), not on a plain double integral that drifted to −0.99 m while
+    the table moved 0.05 m. A real stroke overrun still stops inside the limit (0.03 m)
+    whichever side has it: the numerical side refuses the command (and ramps down over the
+    link), or the lab side refuses it (and drops the link, ramping down itself) — inside it
+    to the virtual table's tracking error of its reference (0.7 % here)."""
+    lab_args = ["--set", "test.limits.displacement=0.03"] if limited == "lab" else []
+    server = Server(el_centro, folder / f"stroke-{limited}", "--no-realtime",
+                    "--max-sessions", "1", *lab_args)
+    try:
+        client_args = ["--set", "test.limits.displacement=0.03"] if limited == "client" else []
+        result = CliRunner().invoke(app, ["test", str(el_centro), "--no-realtime", "--lab",
+                                          server.url, "--summary", str(folder / f"{limited}.json"),
+                                          *client_args], env={"COLUMNS": "200"})
+        record = server.sessions(1, wait=60)[0]
+    finally:
+        server.stop()
+    text = " ".join(result.output.split())
+    if limited == "none":
+        assert result.exit_code == 0, text
+        assert record.attrs["completed"] == 1 and record.attrs["updates"] == 31929
+        assert 0.02 < _max_table_displacement(record) < 0.2
+        return
+    assert result.exit_code in (3, 4), text
+    # the limits act on the reference motion; the table follows it to its tracking error
+    assert _max_table_displacement(record) <= 0.03 * 1.02
+    if limited == "client":
+        assert "table displacement limit" in text and result.exit_code == 3, text
+        assert "client ended the session" in record.attrs["stopped_because"]
+    else:
+        assert "table displacement limit" in record.attrs["stopped_because"]
+        assert record.attrs["completed"] == 0 and result.exit_code == 4, text

@@ -41,12 +41,24 @@ def table_model(cfg: SystemConfig) -> TableModel:
 
 def table_limits(cfg: SystemConfig) -> TableLimits:
     """The table's limits; a safe stop releases the acceleration over ``test.ramp_down``; the
-    limits act on the command through ``high_pass`` (default: the virtual table's band)."""
+    limits act on the command through ``high_pass``, the motion the table makes (design
+    §12.3). Default: for the virtual lab its band's lower edge; for a network lab the table
+    it drives — the identified ``[test.table_model]``'s high-pass where it has one, else the
+    configured ``[test.virtual_lab]`` band (rtdst's own lab server runs that table) — so that
+    the numerical side does not guard a drifting double integral the table never makes
+    (design §11.2); other labs none."""
     lim = cfg.test.limits
     high_pass = lim.high_pass
     if high_pass is None:
         band = cfg.test.virtual_lab.band
-        high_pass = band[0] if cfg.test.lab == "virtual" and len(band) == 2 else 0.0
+        configured = band[0] if len(band) == 2 else 0.0
+        high_pass = 0.0
+        if cfg.test.lab == "virtual":
+            high_pass = configured
+        elif cfg.test.lab == "network":
+            model = getattr(cfg.test, "table_model", None)
+            identified = model.highpass if model is not None else []
+            high_pass = float(identified[0][0]) if identified else configured
     return TableLimits(lim.acceleration, lim.velocity, lim.displacement, cfg.test.ramp_down,
                        high_pass)
 

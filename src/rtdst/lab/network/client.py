@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from rtdst.config.schema import NetworkLabConfig
-from rtdst.lab.base import Lab, LabError, LabSetup, Measurement
+from rtdst.lab.base import Lab, LabError, LabSetup, LimitExceeded, Measurement
 from rtdst.lab.network import channels
 from rtdst.lab.network.channels import ChannelMap
 from rtdst.lab.network.link import ClientLink, LinkLost, LinkReset
@@ -61,6 +61,7 @@ class NetworkLab(Lab):
         self._committed = -1
         self._dt = 0.0
         self._period_ns = 0
+        self._guard_readings = False
 
     # ------------------------------------------------------------------ Lab
     @property
@@ -96,6 +97,8 @@ class NetworkLab(Lab):
         self._rx_view = memoryview(rx)
         self._motion = np.zeros(3)
         self._meas = Measurement(setup.n_floors)
+        n = setup.n_floors
+        self._guard_readings = bool(np.isin([n + 1, n + 2], self.map.daq_dest).all())
         self._ext = np.zeros(self.map.ext_size)
         self._src[:] = 0.0
         steps = (setup.n_steps or 0) + _SPARE_STEPS
@@ -175,6 +178,18 @@ class NetworkLab(Lab):
         channels.read_reply(self._rx.values, mp.daq_dest, mp.daq_factor, self._ext,
                             self._meas.buffer)
         self._meas.step = step
+        if self._guard_readings:
+            self._check_readings(step)
+
+    def _check_readings(self, step: int) -> None:
+        """The table's own displacement and velocity readings against the limits (where the
+        lab reports them): the table's motion, not only its reference, is guarded on the
+        numerical side too (design §11.2); the lab side keeps its own limits."""
+        m, lim = self._meas, self._limits
+        for name, value, bound in (("displacement", m.table_displacement, lim[2]),
+                                   ("velocity", m.table_velocity, lim[1])):
+            if abs(value) > bound:
+                raise LimitExceeded(name, float(value), float(bound), step)
 
     def _send_step(self, step: int, nb: int) -> None:
         """[commitState k−1] setTrialResponse k, getDaqResponse: TCP in one send (one segment
