@@ -18,7 +18,9 @@ engineers, so figures are only comparable with that baseline):
    machine itself allows any program.
 2. **round trip** at 1024 Hz (``rtdst lab ping``: commit + trial + getDaq, reply) over TCP
    and UDP against ``rtdst lab serve --lab virtual`` (real time, controller 2048 Hz) in
-   another process: median, p99, p99.9, max, late replies. Goal p99.9 ≤ 200 µs (TCP),
+   another process: median, p99, p99.9, max, late replies; next to it a client written as
+   OpenFresco's C socket library writes (Nagle on, one write per message; UDP in 512-byte
+   datagrams), against the same server. Goal p99.9 ≤ 200 µs (TCP),
    ≤ 150 µs (UDP). (Watchdog budget 1000 periods: latency, not safety.) And the same client
    against two compiled SimApp site servers (``ping-c-site``: ``floor_pingpong.c``'s, TCP and
    UDP; ``ping-numba-site``: one whose message loop is a numba function calling libc, TCP):
@@ -394,6 +396,85 @@ def child_ping(transport: str, seconds: float, sched: str, work: Path,
             "lab_side": lab}
 
 
+def openfresco_client(udp: bool, port: int, count: int, datagram: int = 512) -> np.ndarray:
+    """``count`` paced round trips at 1024 Hz written as OpenFresco's C socket library writes
+    them (``SRC/simApplicationClient/c/tcp_socket.c``, ``udp_socket.c``): no ``TCP_NODELAY``
+    (Nagle on), one write per message — commitState, setTrialResponse, getDaqResponse — then
+    a blocking read; UDP in datagrams of at most ``datagram`` bytes, the reply gathered. The
+    ID message and sizes of rtdst's default map for the paper's 4-floor S1."""
+    if udp:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.connect(("127.0.0.1", port))
+        s.send(b"a")
+        s.recv(1)
+    else:
+        s = socket.create_connection(("127.0.0.1", port))
+
+    def write(data: bytes) -> None:
+        if not udp:
+            s.sendall(data)
+            return
+        for a in range(0, len(data), datagram):
+            s.send(data[a:a + datagram])
+
+    write(struct.pack("<11i", 1, 1, 1, 0, 1, 5, 1, 5, 4, 0, 256))
+    commit, trial, get = (bytearray(MESSAGE) for _ in range(3))
+    commit[:8], trial[:8], get[:8] = (struct.pack("<d", a) for a in (5.0, 3.0, 6.0))
+    reply = bytearray(MESSAGE + 1)
+    view = memoryview(reply)
+    rtt = np.zeros(count)
+    perf = time.perf_counter_ns
+    period = 1e9 / RATE
+    t0 = perf() + 2_000_000
+    for k in range(count):
+        deadline = t0 + int(k * period)
+        left = deadline - perf()
+        if left > 300_000:
+            time.sleep((left - 300_000) * 1e-9)
+        while perf() < deadline:
+            pass
+        a = perf()
+        if k:
+            write(commit)
+        write(trial)
+        write(get)
+        got = 0
+        while got < MESSAGE:
+            got += s.recv_into(view[got:])
+        rtt[k] = (perf() - a) * 1e-3
+    write(struct.pack("<d", 99.0) + bytes(MESSAGE - 8))
+    s.close()
+    return rtt
+
+
+def child_ping_openfresco(transport: str, seconds: float, sched: str, work: Path
+                          ) -> dict[str, object]:
+    """:func:`openfresco_client` against ``rtdst lab serve`` (real time, as ``child_ping``)."""
+    from rtdst.config import dumps_config, paper_config
+
+    cfg = paper_config()
+    config = work / "paper.toml"
+    config.write_text(dumps_config(cfg))
+    records = work / f"openfresco-{transport}"
+    proc, url, server_sched = start_server(config, records, dict(os.environ), sched,
+                                           "--budget", "1000",
+                                           *(["--udp"] if transport == "udp" else []))
+    port = int(url.rsplit(":", 1)[1])
+    try:
+        _warm(url, cfg, records)
+        granted = claim("client", sched)
+        rtt = openfresco_client(transport == "udp", port, int(seconds * RATE))
+    finally:
+        stop(proc)
+    sessions = sorted(records.glob("session-*.nc"))
+    return {"round_trip_us": stats(rtt), "count": int(rtt.size),
+            "late_replies": int(np.sum(rtt > 1e6 / RATE)),
+            "scheduling": {"client": granted, "server": server_sched},
+            "client": "OpenFresco-like: Nagle on, one write per message"
+                      + ("; 512-byte datagrams" if transport == "udp" else ""),
+            "lab_side": _lab_side(sessions[-1]) if sessions else {}}
+
+
 def _lab_side(path: Path) -> dict[str, object]:
     from rtdst.results import open_result
 
@@ -527,6 +608,8 @@ def main() -> None:
             out = child_c_floor(a[0], float(a[1]), a[2], a[3], a[4])
         elif args.child == "ping":
             out = child_ping(a[0], float(a[1]), a[2], work, float(a[3]))
+        elif args.child == "ping-openfresco":
+            out = child_ping_openfresco(a[0], float(a[1]), a[2], work)
         elif args.child == "numba-site":
             numba_site_server()
             return
@@ -584,6 +667,12 @@ def main() -> None:
                                  "server_spin_us": args.server_spin_us, **r})
                     print(line(f"[{rnd}] ping {transport} {name} {sched} {idle}", r),
                           flush=True)
+                    r = run_child("ping-openfresco", sched, [transport, str(args.seconds),
+                                                             sched], src, args.seconds, idle)
+                    runs.append({"kind": "ping-openfresco-client", "code": name,
+                                 "transport": transport, "sched": sched, "round": rnd, **r})
+                    print(line(f"[{rnd}] OpenFresco-like client {transport} {name} {sched} "
+                               f"{idle}", r), flush=True)
                     for site in [x for x in args.sites.split(",") if x]:
                         if c_floor is None if site == "c" else transport == "udp":
                             continue  # no compiler; the numba site serves TCP only
