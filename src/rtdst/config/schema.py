@@ -304,7 +304,7 @@ class NetworkLabConfig(_Section):
     daq: SimAppVectors = Field(default_factory=lambda: SimAppVectors(**_DAQ_DEFAULT))
     units: WireUnits = Field(default_factory=WireUnits)
     udp_hello: bool = True
-    udp_datagram: Annotated[int, Field(ge=8, le=65507)] = 9126
+    udp_datagram: Annotated[int, Field(ge=64, le=65507)] = 9126  # the ID (44 B) goes whole
 
     @model_validator(mode="after")
     def _channels_fit_their_vectors(self) -> NetworkLabConfig:

@@ -17,8 +17,10 @@ Facts (from OpenFresco ``SRC/FrescoGlobals.h``, ``SRC/interpreter/OpenFrescoComm
 - No header, no length prefix, no byte-order negotiation (``checkEndianness`` is off in the
   site server): raw machine words. Every platform OpenFresco runs on is little-endian, so this
   codec writes little-endian explicitly (``<i4``, ``<f8``).
-- UDP: the client sends one byte, the server answers one byte, then each message is one
-  datagram (split into 9126-byte datagrams only when longer).
+- UDP: the client sends one byte, the server answers one byte (both OpenFresco's
+  ``udp_socket.c`` and OpenSees' ``UDP_Socket``; rtdst makes it optional both ways), then a
+  message goes in datagrams of at most ``MAX_UDP_DATAGRAM`` bytes (9126 in the sources read;
+  builds differ), read back in the same chunks; rtdst gathers any size (design §11.1).
 
 Pure and allocation-free per message: a :class:`Frame` is numpy views on a preallocated
 buffer (its own or a slot of a larger one).
