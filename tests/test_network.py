@@ -331,8 +331,9 @@ def test_ping_command(lockstep, small):
     result = CliRunner().invoke(app, ["lab", "ping", lockstep.url, "--config", str(small),
                                       "--count", "50"], env={"COLUMNS": "200"})
     assert result.exit_code == 0, result.output
-    assert "50 round trips" in result.output and "p99.9" in result.output
-    assert "daq [disp 5, vel 1, accel 5, force 4], dataSize 256" in result.output
+    text = " ".join(result.output.split())  # the console's width is fixed at its import
+    assert "50 round trips" in text and "p99.9" in text
+    assert "daq [disp 5, vel 1, accel 5, force 4], dataSize 256" in text
     refused = CliRunner().invoke(app, ["lab", "ping", "tcp://127.0.0.1:9", "--count", "5"])
     assert refused.exit_code == 4 and "connection refused" in refused.output  # LAB_FAILURE
 
@@ -615,7 +616,7 @@ def test_killed_server_process_the_client_stops_and_keeps_every_step(folder, slo
     model = build(cfg)
 
     def kill_after_handshake() -> None:
-        end = time.monotonic() + 60
+        end = time.monotonic() + 300  # the client builds its test first: slow when loaded
         while "handshake" not in server.log.read_text() and time.monotonic() < end:
             time.sleep(0.02)
         time.sleep(0.6)
@@ -626,7 +627,7 @@ def test_killed_server_process_the_client_stops_and_keeps_every_step(folder, slo
     try:
         ds = run_test(model, realtime=True, lab=NetworkLab(cfg.test.network, url=server.url))
     finally:
-        killer.join(70)
+        killer.join(310)
         server.stop()
     why = ds.attrs["stopped_because"]
     assert not attr_flag(ds, "completed")
