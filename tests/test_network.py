@@ -185,6 +185,67 @@ def test_independent_peer_client_against_the_server(lockstep):
     assert np.all(record["phase"].values[5:] == 3)
 
 
+@pytest.fixture(scope="module")
+def lockstep_udp(folder, small):
+    server = Server(small, folder / "lockstep-udp-any", "--no-realtime", "--udp",
+                    "--timeout-ms", "3000")
+    yield server
+    server.stop()
+
+
+def _openfresco_steps(peer: PeerClient, steps: int) -> np.ndarray:
+    """``steps`` lockstep steps written as OpenFresco's generic client does — commitState,
+    setTrialResponse, getDaqResponse, each its own write, then a blocking read; the time of
+    each step (s)."""
+    out = np.zeros(steps)
+    for k in range(steps):
+        t0 = time.perf_counter()
+        if k:
+            peer.send(5, (0.0, 0.0, 0.1, (k - 1) / 1024))
+        peer.send(SET_TRIAL, (0.0, 0.0, 0.1, k / 1024))
+        peer.send(GET_DAQ)
+        daq = peer.recv()
+        out[k] = time.perf_counter() - t0
+        assert all(np.isfinite(daq[:15]))
+    return out
+
+
+@pytest.mark.parametrize("transport, kw", [
+    ("tcp", {}), ("udp", {"datagram": 512}), ("udp", {"datagram": 512, "hello": False})],
+    ids=["tcp-nagle", "udp-512", "udp-512-no-hello"])
+def test_an_openfresco_like_client_runs_lockstep_at_link_speed(request, transport, kw):
+    """A client that writes like OpenFresco's C library (Nagle on, one write per message;
+    UDP in 512-byte datagrams, with or without the hello): each step at link speed (median
+    ≤ 1 ms; with a delayed ACK it was 44 ms over TCP, and over UDP the server refused the
+    512-byte parts), the replies gathered from 512-byte datagrams, the session complete."""
+    server = request.getfixturevalue("lockstep" if transport == "tcp" else "lockstep_udp")
+    before = _session_count(server)
+    peer = PeerClient(HOST, server.port, transport == "udp", openfresco=True, **kw)
+    peer.send_id()
+    times = _openfresco_steps(peer, 200)
+    peer.send(DIE)
+    peer.close()
+    record = _wait_new_record(server, before)
+    assert record.attrs["completed"] == 1 and record.attrs["updates"] == 200
+    assert np.median(times) <= 1e-3, np.percentile(times, [50, 90, 99])
+
+
+def test_an_openfresco_like_client_runs_10_s_in_real_time_without_a_drop(folder, small):
+    """The same client (Nagle on, one write per message) paced at 1024 Hz for 10 s against
+    a real-time server with the default watchdog budget: no drop (before the immediate ACK
+    the watchdog dropped it after update 2)."""
+    from simapp_peer import paced_client
+
+    server = Server(small, folder / "realtime-openfresco", "--max-sessions", "1")
+    try:
+        paced_client(HOST, server.port, 1024.0, 10240, openfresco=True)
+        record = server.sessions(1)[0]
+    finally:
+        server.stop()
+    assert record.attrs["completed"] == 1, record.attrs["stopped_because"]
+    assert record.attrs["updates"] == 10240 and json.loads(record.attrs["watchdog"]) == []
+
+
 def _session_count(server: Server) -> int:
     return len(list(server.records.glob("session-*.nc")))
 
@@ -256,12 +317,9 @@ def test_client_size_mismatch_is_named_on_both_sides(lockstep, small):
     lab = NetworkLab(cfg.model_copy(update={"daq": cfg.daq.model_copy(update={"force": []})}),
                      url=lockstep.url)
     before = _session_count(lockstep)
-    lab.open(LabSetup(1 / 1024, 4, 10))
-    with pytest.raises(LinkLost, match=r"closed the connection.* at step 0; the lab dropped "
+    with pytest.raises(LinkLost, match=r"(closed|reset) the connection.*; the lab dropped "
                                        r"the link before its first reply"):
-        lab.command(0, 0.0)
-    with pytest.raises(LinkLost, match=r"link .* is lost"):
-        lab.safe_command(1, 0.0)
+        lab.open(LabSetup(1 / 1024, 4, 10))  # its round trips before the clock
     lab.close()
     record = _wait_new_record(lockstep, before)
     assert "sizeDaq[force] = 0 (expected 4)" in record.attrs["stopped_because"]
@@ -271,8 +329,9 @@ def test_ping_command(lockstep, small):
     result = CliRunner().invoke(app, ["lab", "ping", lockstep.url, "--config", str(small),
                                       "--count", "50"], env={"COLUMNS": "200"})
     assert result.exit_code == 0, result.output
-    assert "50 round trips" in result.output and "p99.9" in result.output
-    assert "daq [disp 5, vel 1, accel 5, force 4], dataSize 256" in result.output
+    text = " ".join(result.output.split())  # the console's width is fixed at its import
+    assert "50 round trips" in text and "p99.9" in text
+    assert "daq [disp 5, vel 1, accel 5, force 4], dataSize 256" in text
     refused = CliRunner().invoke(app, ["lab", "ping", "tcp://127.0.0.1:9", "--count", "5"])
     assert refused.exit_code == 4 and "connection refused" in refused.output  # LAB_FAILURE
 
@@ -315,8 +374,9 @@ def test_client_against_an_independent_peer_server(udp):
         assert m[1] == pytest.approx(x[k]) and m[2] == pytest.approx(v[k])
         assert m[3] == pytest.approx(commands[k] / g) and m[4] == pytest.approx(k * dt)
     actions = [int(m[0]) for m in peer.messages]
-    assert actions == [1, 3, 6, 5, 3, 6, 5, 3, 6, 5, 99]  # open … commit k−1 before trial k
-    assert peer.messages[3][1:5] == trials[0][1:5]
+    # open, getDaq round trips before the clock, then commit k−1 before trial k
+    assert actions == [1] + [6] * 16 + [3, 6, 5, 3, 6, 5, 3, 6, 5, 99]
+    assert peer.messages[19][1:5] == trials[0][1:5]
 
 
 @pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler (cc)")
@@ -406,6 +466,29 @@ def test_client_faults_with_a_peer_server(fault, error, match):
         lab.command(2, 0.1)
     assert time.monotonic() - t0 < 3.0
     lab.close()
+
+
+@pytest.mark.parametrize("reset", [False, True], ids=["closed", "reset"])
+def test_ping_exits_4_when_the_server_drops_the_link_mid_way(tmp_path, reset):
+    """`rtdst lab ping` against a server that drops the link after 36 of 100 round trips:
+    exit 4 (lab failure), said on screen, the figures still written; a reset connection is
+    named a reset, an orderly close points at the lab's record (its watchdog)."""
+    peer = PeerServer(close_after=36, reset=reset)
+    peer.start()
+    out = tmp_path / "ping.json"
+    result = CliRunner().invoke(app, ["lab", "ping", f"tcp://{HOST}:{peer.port}", "--count",
+                                      "100", "--rate", "512", "--json", str(out)],
+                                env={"COLUMNS": "200"})
+    peer.join(10)
+    assert result.exit_code == 4, result.output
+    text = " ".join(result.output.split())
+    assert "the link failed: 36 of 100 round trips" in text, text
+    if reset:
+        assert "reset the connection" in text and "watchdog" not in text
+    else:
+        assert "closed the connection" in text and "watchdog" in text
+    figures = json.loads(out.read_text())
+    assert figures["round_trips"] == 36 and figures["lost"]
 
 
 def test_connection_refused_is_named():
@@ -531,7 +614,7 @@ def test_killed_server_process_the_client_stops_and_keeps_every_step(folder, slo
     model = build(cfg)
 
     def kill_after_handshake() -> None:
-        end = time.monotonic() + 60
+        end = time.monotonic() + 300  # the client builds its test first: slow when loaded
         while "handshake" not in server.log.read_text() and time.monotonic() < end:
             time.sleep(0.02)
         time.sleep(0.6)
@@ -542,7 +625,7 @@ def test_killed_server_process_the_client_stops_and_keeps_every_step(folder, slo
     try:
         ds = run_test(model, realtime=True, lab=NetworkLab(cfg.test.network, url=server.url))
     finally:
-        killer.join(70)
+        killer.join(310)
         server.stop()
     why = ds.attrs["stopped_because"]
     assert not attr_flag(ds, "completed")
@@ -740,3 +823,54 @@ def socket_pair():
     b, _ = listener.accept()
     listener.close()
     return a, b
+
+
+# ------------------------------------------------------------------ which side guards what
+@pytest.fixture(scope="module")
+def el_centro(folder) -> Path:
+    """The paper's system with its defaults (El Centro, whole record), 2-D on a 2 m mesh."""
+    path = folder / "el_centro.toml"
+    path.write_text(paper_template().replace("dimension = 3 ", "dimension = 2 ").replace(
+        "element_size = 1.0 ", "element_size = 2.0 "))
+    return path
+
+
+def _max_table_displacement(record) -> float:
+    return float(np.abs(record["table_displacement"].values).max())
+
+
+@pytest.mark.parametrize("limited", ["none", "client", "lab"])
+def test_the_stroke_is_guarded_on_the_motion_the_table_makes(folder, el_centro, limited):
+    """The whole El Centro record over loopback (lockstep) with the defaults completes: the
+    numerical side checks its limits on the command through the table's high-pass (the
+    identified table model's), not on a plain double integral that drifted to −0.99 m while
+    the table moved 0.05 m. A real stroke overrun still stops inside the limit (0.03 m)
+    whichever side has it: the numerical side refuses the command (and ramps down over the
+    link), or the lab side refuses it (and drops the link, ramping down itself) — inside it
+    to the virtual table's tracking error of its reference (0.7 % here)."""
+    lab_args = ["--set", "test.limits.displacement=0.03"] if limited == "lab" else []
+    server = Server(el_centro, folder / f"stroke-{limited}", "--no-realtime",
+                    "--max-sessions", "1", *lab_args)
+    try:
+        client_args = ["--set", "test.limits.displacement=0.03"] if limited == "client" else []
+        result = CliRunner().invoke(app, ["test", str(el_centro), "--no-realtime", "--lab",
+                                          server.url, "--summary", str(folder / f"{limited}.json"),
+                                          *client_args], env={"COLUMNS": "200"})
+        record = server.sessions(1, wait=60)[0]
+    finally:
+        server.stop()
+    text = " ".join(result.output.split())
+    if limited == "none":
+        assert result.exit_code == 0, text
+        assert record.attrs["completed"] == 1 and record.attrs["updates"] == 31929
+        assert 0.02 < _max_table_displacement(record) < 0.2
+        return
+    assert result.exit_code in (3, 4), text
+    # the limits act on the reference motion; the table follows it to its tracking error
+    assert _max_table_displacement(record) <= 0.03 * 1.02
+    if limited == "client":
+        assert "table displacement limit" in text and result.exit_code == 3, text
+        assert "client ended the session" in record.attrs["stopped_because"]
+    else:
+        assert "table displacement limit" in record.attrs["stopped_because"]
+        assert record.attrs["completed"] == 0 and result.exit_code == 4, text

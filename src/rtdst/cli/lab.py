@@ -53,9 +53,10 @@ def serve(
     realtime: Annotated[bool, typer.Option(
         help="Run the table on the server's clock with the predictor–corrector; off: one "
              "table step per update (rehearsal, reproduces an in-process test).")] = True,
-    budget: Annotated[float, typer.Option(
-        help="Loop periods without an update before the watchdog ramps the table down.")]
-    = 3.0,
+    budget: Annotated[float | None, typer.Option(
+        help="Loop periods without an update before the watchdog ramps the table down "
+             "(default: 25 ms or 3 periods, the longer; a lab link on dedicated machines: "
+             "3).")] = None,
     timeout_ms: Annotated[float, typer.Option(
         help="Longest wait for the handshake and the first update (and for any update "
              "without --realtime).")] = 5000.0,
@@ -112,8 +113,10 @@ def serve(
         fail(f"cannot bind {host}:{port}: {error}", exitcodes.BAD_INPUT)
     server.prepare()
     scheme = "udp" if udp else "tcp"
-    mode = (f"real time, controller {options.controller_rate:g} Hz, watchdog {budget:g} loop "
-            "periods" if realtime else "lockstep (no clock)")
+    mode = (f"real time, controller {options.controller_rate:g} Hz, watchdog "
+            f"{options.budget_periods:g} loop periods "
+            f"({options.budget_periods * options.loop_dt * 1e3:.3g} ms)" if realtime
+            else "lockstep (no clock)")
     print(f"listening on {scheme}://{bound_host}:{bound_port}", flush=True)
     log(f"lab {lab!r} for {building.name} ({building.n} floors), loop {cfg.analysis.rate_hz:g}"
         f" Hz, {mode}; sizes {channel_map.sizes.describe()}; records in {records}")
@@ -139,7 +142,8 @@ def ping(
     cpus_awake: CpusAwakeOpt = True,
     set_: SetOpt = None,
 ) -> None:
-    """Handshake and round trips with a zero command: latency table and channel sizes."""
+    """Handshake and round trips with a zero command: latency table and channel sizes. Exits
+    4 (lab failure) when any round trip was lost or the link dropped."""
     from rtdst.lab.base import LabError
     from rtdst.lab.network import ping as run_ping
     from rtdst.lab.network.link import Address
@@ -168,3 +172,6 @@ def ping(
 
         write_text(json_out, json.dumps(result, indent=2))
         console.print(f"wrote {json_out}")
+    if result["lost"] is not None or result["round_trips"] < count:
+        fail(f"the link failed: {result['round_trips']} of {count} round trips, then "
+             f"{result['lost'] or result['stopped_because']}", exitcodes.LAB_FAILURE)

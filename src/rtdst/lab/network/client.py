@@ -26,13 +26,14 @@ import numpy as np
 from rtdst.config.schema import NetworkLabConfig
 from rtdst.host.memory import prefaulted
 from rtdst.host.timing import timing_stats
-from rtdst.lab.base import Lab, LabError, LabSetup, Measurement
+from rtdst.lab.base import Lab, LabError, LabSetup, LimitExceeded, Measurement
 from rtdst.lab.network import channels
 from rtdst.lab.network.channels import ChannelMap
-from rtdst.lab.network.link import ClientLink, LinkLost
+from rtdst.lab.network.link import ClientLink, LinkLost, LinkReset
 from rtdst.lab.network.simapp import Action, Frame
 
 _SPARE_STEPS = 1 << 16  # room for the ramp-down after the planned steps
+_WARM_ROUND_TRIPS = 16  # getDaqResponse round trips before the clock (design §11.2)
 
 
 class NetworkLab(Lab):
@@ -48,7 +49,8 @@ class NetworkLab(Lab):
         cfg = config if config is not None else NetworkLabConfig()
         self.config = cfg.model_copy(update=overrides) if overrides else cfg
         self.url = self.config.url
-        self.link = ClientLink(self.url, self.config.timeout_ms * 1e-3)
+        self.link = ClientLink(self.url, self.config.timeout_ms * 1e-3,
+                               hello=self.config.udp_hello, datagram=self.config.udp_datagram)
         self.map: ChannelMap | None = None
         self._meas: Measurement | None = None
         self._ext = np.zeros(0)
@@ -60,6 +62,7 @@ class NetworkLab(Lab):
         self._committed = -1
         self._dt = 0.0
         self._period_ns = 0
+        self._guard_readings = False
 
     # ------------------------------------------------------------------ Lab
     @property
@@ -95,6 +98,8 @@ class NetworkLab(Lab):
         self._rx_view = memoryview(rx)
         self._motion = np.zeros(3)
         self._meas = Measurement(setup.n_floors)
+        n = setup.n_floors
+        self._guard_readings = bool(np.isin([n + 1, n + 2], self.map.daq_dest).all())
         self._ext = np.zeros(self.map.ext_size)
         self._src[:] = 0.0
         steps = (setup.n_steps or 0) + _SPARE_STEPS
@@ -112,9 +117,24 @@ class NetworkLab(Lab):
             self._tx.set_action(Action.OPEN)
             self.link.send(self._tx.view, nb)
             self._tx.set_action(Action.SET_TRIAL_RESPONSE)
-        except LabError:
+            self._warm_link(nb)
+        except LabError as exc:
             self.link.close()
+            if isinstance(exc, LinkLost):
+                raise LinkLost(f"{exc}; the lab dropped the link before its first reply — "
+                               f"does it expect these sizes ({sizes.describe()})? its log "
+                               "names any mismatch") from None
             raise
+
+    def _warm_link(self, nb: int) -> None:
+        """Round trips of getDaqResponse alone (no table command, nothing counted) before
+        the clock starts: the first waits for the lab side to finish opening its session,
+        the rest bring both ends' code paths and caches in, so that the loop's first steps
+        run at link speed (design §11.2)."""
+        get = self._burst_view[2 * nb:]
+        for _ in range(_WARM_ROUND_TRIPS):
+            self.link.send(get, nb)
+            self.link.recv_into(self._rx_view, nb, None)
 
     def warmup(self) -> None:
         super().warmup()
@@ -143,8 +163,9 @@ class NetworkLab(Lab):
                                "names any mismatch")
                 self._lost = str(exc)
                 raise exc from None
-            exc = LinkLost(f"{exc}; the lab side's session record says why (its watchdog "
-                           "drops the link when updates come late beyond its budget)")
+            if not isinstance(exc, LinkReset):  # an orderly close: the lab chose it
+                exc = LinkLost(f"{exc}; the lab side's session record says why (its watchdog "
+                               "drops the link when updates come late beyond its budget)")
             self._lost = str(exc)
             raise exc from None
         except LabError as exc:
@@ -158,6 +179,18 @@ class NetworkLab(Lab):
         channels.read_reply(self._rx.values, mp.daq_dest, mp.daq_factor, self._ext,
                             self._meas.buffer)
         self._meas.step = step
+        if self._guard_readings:
+            self._check_readings(step)
+
+    def _check_readings(self, step: int) -> None:
+        """The table's own displacement and velocity readings against the limits (where the
+        lab reports them): the table's motion, not only its reference, is guarded on the
+        numerical side too (design §11.2); the lab side keeps its own limits."""
+        m, lim = self._meas, self._limits
+        for name, value, bound in (("displacement", m.table_displacement, lim[2]),
+                                   ("velocity", m.table_velocity, lim[1])):
+            if abs(value) > bound:
+                raise LimitExceeded(name, float(value), float(bound), step)
 
     def _send_step(self, step: int, nb: int) -> None:
         """[commitState k−1] setTrialResponse k, getDaqResponse: TCP in one send (one segment
