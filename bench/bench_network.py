@@ -310,7 +310,7 @@ def child_ping_site(site: str, transport: str, seconds: float, sched: str,
     site server (:data:`SITES`; receiver blocking), the lab end a compiled program as an
     OpenFresco site server is."""
     from rtdst.config import paper_config
-    from rtdst.lab.network import ping
+    from rtdst.realtime.ping import ping
 
     cfg = paper_config()
     cmd = ([exe, "simapp", transport, "block"] if site == "c"
@@ -361,7 +361,7 @@ def stop(proc: subprocess.Popen) -> None:
 def _warm(url: str, cfg, records: Path) -> None:
     """One short session first (every kernel compiled and cached on both sides), and its
     record written before the measured session starts."""
-    from rtdst.lab.network import ping
+    from rtdst.realtime.ping import ping
 
     ping(url, 4, cfg.test.network.model_copy(update={"timeout_ms": 120e3}), count=200,
          rate_hz=RATE)
@@ -373,7 +373,7 @@ def _warm(url: str, cfg, records: Path) -> None:
 def child_ping(transport: str, seconds: float, sched: str, work: Path,
                spin_us: float = 0.0) -> dict[str, object]:
     from rtdst.config import dumps_config, paper_config
-    from rtdst.lab.network import ping
+    from rtdst.realtime.ping import ping
 
     cfg = paper_config()
     config = work / "paper.toml"

@@ -385,7 +385,7 @@ def test_ping_against_a_c_simapp_site_server(tmp_path, transport):
     """A second, compiled peer: bench/floor_pingpong.c's SimApp site server (C, as
     OpenFresco's is; the benchmark measures rtdst's client against it) takes the handshake
     and 300 round trips, each reply of the announced 256 float64."""
-    from rtdst.lab.network import ping
+    from rtdst.realtime.ping import ping
 
     exe = tmp_path / "floor_pingpong"
     source = Path(__file__).parents[1] / "bench" / "floor_pingpong.c"

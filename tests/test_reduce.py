@@ -37,6 +37,7 @@ from rtdst.branch.reduce import (
     DofLayout,
     PlatformBand,
     ReductionError,
+    SoilRayleigh,
     _Factor,
     modal_reduction,
     rayleigh_coefficients,
@@ -259,7 +260,7 @@ def test_static_response_all_modes_exact_truncation_monotone() -> None:
 def test_damping_full_with_dashpots_diagonal_without() -> None:
     b = block((12.0, 6.0))
     zeta = 0.05
-    plain = modal_reduction(b.K, b.M, b.r, target=0.9, damping_ratio=zeta)
+    plain = modal_reduction(b.K, b.M, b.r, target=0.9, damping=SoilRayleigh(zeta))
     a0, a1 = plain.rayleigh
     np.testing.assert_allclose(plain.damping, np.diag(a0 + a1 * plain.omega**2),
                                atol=1e-9 * plain.damping.max())
@@ -268,7 +269,7 @@ def test_damping_full_with_dashpots_diagonal_without() -> None:
     assert ratio[0] == pytest.approx(zeta, rel=1e-10)
     assert ratio[-1] == pytest.approx(zeta, rel=1e-10)
     assert np.all(ratio <= zeta * (1 + 1e-10))
-    dashed = modal_reduction(b.K, b.M, b.r, b.C_side, target=0.9, damping_ratio=zeta)
+    dashed = modal_reduction(b.K, b.M, b.r, b.C_side, target=0.9, damping=SoilRayleigh(zeta))
     off = dashed.damping - np.diag(np.diag(dashed.damping))
     assert np.abs(off).max() > 1e-3 * np.abs(np.diag(dashed.damping)).max()
     reference = dashed.shapes.T @ ((a0 * b.M + a1 * b.K + b.C_side) @ dashed.shapes)
@@ -282,7 +283,7 @@ def test_rayleigh_at_given_frequencies() -> None:
         w = 2 * np.pi * f
         assert a0 / (2 * w) + a1 * w / 2 == pytest.approx(0.05, rel=1e-12)
     b = block((12.0, 6.0))
-    red = modal_reduction(b.K, b.M, b.r, target=0.9, damping_frequencies=[2.0, 10.0])
+    red = modal_reduction(b.K, b.M, b.r, target=0.9, damping=SoilRayleigh(frequencies=(2.0, 10.0)))
     assert red.rayleigh == pytest.approx((a0, a1), rel=1e-12)
 
 

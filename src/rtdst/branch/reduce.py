@@ -944,11 +944,19 @@ class PlatformBand:
     tolerance: float = 0.05
 
 
+@dataclass(frozen=True)
+class SoilRayleigh:
+    """Rayleigh damping of the soil (design §2.1): ``ratio`` at ``frequencies`` (Hz; one or
+    two values), or, with none, at the lowest and highest retained eigenmode."""
+
+    ratio: float = 0.05
+    frequencies: Sequence[float] = ()
+
+
 def modal_reduction(K: sp.sparray, M: sp.sparray, r_x: np.ndarray,
                     C_boundary: sp.sparray | None = None, *, target: float = 0.95,
                     modes: int | None = None, max_candidates: int = 400,
-                    damping_ratio: float = 0.05, damping_frequencies: Sequence[float] = (),
-                    static_loads: np.ndarray | None = None,
+                    damping: SoilRayleigh = SoilRayleigh(), static_loads: np.ndarray | None = None,
                     layout: DofLayout | None = None,
                     criterion: Criterion = "participation",
                     platform_loads: np.ndarray | None = None,
@@ -960,9 +968,8 @@ def modal_reduction(K: sp.sparray, M: sp.sparray, r_x: np.ndarray,
     modes (in ``r_x``'s mirror subspace when ``layout`` reveals a symmetry), grown up to
     ``max_candidates`` until the target is met; a :class:`ReductionError` says what was
     reached otherwise. ``static_loads`` (``n × s``), if given, switches on the static
-    correction with these load patterns plus ``M r_x``. Rayleigh ratio ``damping_ratio`` at
-    ``damping_frequencies`` (Hz; one or two values) or else at the lowest and highest retained
-    eigenmode.
+    correction with these load patterns plus ``M r_x``. Rayleigh ``damping``: its ratio at its
+    frequencies (Hz; one or two values) or else at the lowest and highest retained eigenmode.
 
     ``criterion = "platform"`` (design §13.1) needs ``platform_loads`` (``T_jᵀ``, ``n × s``):
     beyond the participation modes it keeps the modes (of any mirror subspace) that bring the
@@ -972,6 +979,7 @@ def modal_reduction(K: sp.sparray, M: sp.sparray, r_x: np.ndarray,
     the static flexibility carried by the eigenmodes and by the whole basis.
     """
     t_start = time.perf_counter()
+    damping_ratio, damping_frequencies = damping.ratio, damping.frequencies
     band_hz, flexibility_tolerance = platform_band.band_hz, platform_band.tolerance
     K, M = sp.csc_array(K), sp.csc_array(M)
     r_x = np.asarray(r_x, dtype=float)
@@ -1192,8 +1200,8 @@ def reduce_soil(cfg: SystemConfig, soil: Any, readouts: dict[str, np.ndarray],
         basis = modal_reduction(
             soil.K, soil.M, np.asarray(soil.x_influence, dtype=float), _boundary(soil),
             target=red.target_participation, modes=red.modes,
-            max_candidates=red.max_candidates, damping_ratio=cfg.soil.damping.ratio,
-            damping_frequencies=cfg.soil.damping.frequencies,
+            max_candidates=red.max_candidates,
+            damping=SoilRayleigh(cfg.soil.damping.ratio, tuple(cfg.soil.damping.frequencies)),
             static_loads=loads if red.corrected else None, layout=soil_layout(soil),
             criterion=criterion, platform_loads=loads,
             platform_band=PlatformBand(red.band_hz, red.flexibility_tolerance), solver=red.solver,

@@ -145,8 +145,8 @@ def ping(
     """Handshake and round trips with a zero command: latency table and channel sizes. Exits
     4 (lab failure) when any round trip was lost or the link dropped."""
     from rtdst.lab.base import LabError
-    from rtdst.lab.network import ping as run_ping
     from rtdst.lab.network.link import Address
+    from rtdst.realtime.ping import ping as run_ping
 
     try:
         Address.parse(url)

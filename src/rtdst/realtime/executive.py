@@ -58,6 +58,9 @@ from rtdst.lab.base import LabError, LimitExceeded
 from rtdst.lab.stopping import ramp_values
 from rtdst.realtime.watchdog import LabUnresponsive, Watchdog
 
+#: periods between the clock's start and the first deadline
+LEAD_PERIODS = 2.0
+
 
 @dataclass(frozen=True)
 class OverrunPolicy:
@@ -272,12 +275,12 @@ def _run_steps(step_fn: Callable[[int], object], n_steps: int, period_ns: float,
 
 
 @contextmanager
-def _loop_conditions(pause_gc: bool, rt_priority: int | None,
+def _loop_conditions(rt_priority: int | None,
                      notes: list[str]) -> Iterator[None]:
     """Garbage collector paused, real-time priority (opt-in), stop signals raised."""
     restore = realtime_priority(rt_priority, notes) if rt_priority is not None else None
     try:
-        with paused_gc(pause_gc), stop_signals():
+        with paused_gc(), stop_signals():
             yield
     finally:
         if restore is not None:
@@ -289,8 +292,7 @@ def run_realtime(step_fn: Callable[[int], object], n_steps: int, rate_hz: float,
                  ramp: Ramp | None = None,
                  on_abort: Callable[[int, str], None] | None = None,
                  warmup: Callable[[], object] | None = None,
-                 spin_us: float = 300.0, lead_periods: float = 2.0,
-                 pause_gc: bool = True, rt_priority: int | None = None,
+                 spin_us: float = 300.0, rt_priority: int | None = None,
                  watchdog_s: float | None = None,
                  finish: Callable[[], object] | None = None,
                  cpus_awake: bool = False,
@@ -298,7 +300,7 @@ def run_realtime(step_fn: Callable[[int], object], n_steps: int, rate_hz: float,
     """Run ``step_fn(0 … n_steps−1)`` at ``rate_hz`` on absolute deadlines (see module doc).
 
     ``warmup()`` runs before the clock starts; ``spin_us`` is the busy-wait before each
-    deadline (sleep before that); the first deadline is ``lead_periods`` after the start;
+    deadline (sleep before that); the first deadline is :data:`LEAD_PERIODS` after the start;
     ``watchdog_s`` (``None``: no watchdog) stops a step, or a ramp command, that has not
     returned after that many seconds. ``finish()`` (e.g. closing the lab) runs at the end,
     still under the loop's priority: a network lab hears that the test ended at once, not
@@ -327,13 +329,13 @@ def run_realtime(step_fn: Callable[[int], object], n_steps: int, rate_hz: float,
     with ExitStack() as stack:
         if cpus_awake and realtime:
             cpu_idle = stack.enter_context(cpu_latency.cpus_awake())
-        stack.enter_context(_loop_conditions(pause_gc, rt_priority, notes))
+        stack.enter_context(_loop_conditions(rt_priority, notes))
         dog = stack.enter_context(Watchdog(watchdog_s)) if watchdog_s is not None else None
         beat = dog.beat if dog is not None else None
         interrupts.check_stop()
         if on_start is not None:
             on_start()
-        t0 = time.perf_counter_ns() + int(lead_periods * period_ns)
+        t0 = time.perf_counter_ns() + int(LEAD_PERIODS * period_ns)
         loop = _run_steps(step_fn, n_steps, period_ns, realtime, policy, spin_ns, t0,
                           compute, late, beat, dog)
         elapsed = (time.perf_counter_ns() - t0) * 1e-9

@@ -5,11 +5,10 @@
 - :mod:`~rtdst.lab.network.channels` — the channel map with units (``[test.network]``).
 - :class:`NetworkLab` — the numerical side's lab (``[test] lab = "network"``).
 - :class:`LabServer` — the lab side (``rtdst lab serve``): predictor–corrector, watchdog.
-- :func:`ping` — handshake and a latency table (``rtdst lab ping``).
 """
 
 from rtdst.lab.network.channels import ChannelMap
-from rtdst.lab.network.client import NetworkLab, ping
+from rtdst.lab.network.client import NetworkLab
 from rtdst.lab.network.link import Address, LinkLost, LinkReset
 from rtdst.lab.network.server import LabServer, ServeOptions, SessionSummary
 from rtdst.lab.network.simapp import Action, HandshakeMismatch, ProtocolError, Sizes
@@ -27,5 +26,4 @@ __all__ = [
     "ServeOptions",
     "SessionSummary",
     "Sizes",
-    "ping",
 ]
