@@ -6,6 +6,8 @@ Messages are built with ``struct`` here, not with the codec; a small map: ctrl =
 
 from __future__ import annotations
 
+import os
+import signal
 import socket
 import struct
 import subprocess
@@ -268,3 +270,29 @@ def test_warmup_compiles_every_kernel_the_server_calls_with_its_clock_running():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=300, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def test_a_signal_that_came_while_the_kernel_ran_still_hands_back_to_python(pair):
+    """A stop signal delivered while the kernel was busy (not in ``ppoll``) would otherwise
+    be seen only at its next return: the wake-up pipe makes the next wait return at once
+    (design §9.3), drained, so the wait after it sleeps its whole deadline again."""
+    _, side, _ = pair
+    seen: list[int] = []
+    before = signal.set_wakeup_fd(-1)  # whatever the test runner had
+    signal.set_wakeup_fd(before)
+    old = signal.signal(signal.SIGUSR1, lambda signum, frame: seen.append(signum))
+    try:
+        assert side.path.watch_signals()
+        os.kill(os.getpid(), signal.SIGUSR1)  # delivered now, before the kernel waits
+        start = time.perf_counter()
+        code = side.serve(5.0)
+        waited = time.perf_counter() - start
+        assert code == fp.FALLBACK and waited < 2.0, (code, waited)
+        assert seen == [signal.SIGUSR1]
+        assert side.serve(0.05) == fp.WAITED  # drained: no second hand-back
+        side.path.close()
+        assert side.path.fds[6] == -1
+        assert signal.set_wakeup_fd(before) == before  # the previous wake-up fd restored
+    finally:
+        side.path.close()
+        signal.signal(signal.SIGUSR1, old)

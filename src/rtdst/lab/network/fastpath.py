@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import signal
 import socket
 import struct
 import sys
@@ -161,9 +162,11 @@ def serve_until(deadline: int, fds: np.ndarray, inbox: np.ndarray,
     a message may come in several datagrams, gathered in the inbox; the reply goes out in
     datagrams of the size the client's message began with (``ist[DATAGRAM]``).
 
-    ``fds`` is a ``struct pollfd[3]`` as int32 pairs ``[fd, events | revents << 16]``: the
+    ``fds`` is a ``struct pollfd[4]`` as int32 pairs ``[fd, events | revents << 16]``: the
     connection or UDP socket, the TCP listener, the tick timer (a periodic timerfd expiring
-    at every ``deadline`` the caller waits for; negative fds absent). With the timer a wait
+    at every ``deadline`` the caller waits for) and the signal wake-up pipe (Python writes a
+    byte there at every signal, so that a signal that came while the kernel was not waiting
+    still hands back to Python: :data:`FALLBACK`); negative fds absent. With the timer a wait
     sleeps, without a timeout of its own, until a message or the timer's expiry (which
     returns :data:`WAITED`): no timer is armed and cancelled for each message (design
     §11.10).
@@ -190,6 +193,10 @@ def serve_until(deadline: int, fds: np.ndarray, inbox: np.ndarray,
             fds[2 * i + 1] = _POLLIN
         r = _ppoll(fds_p, nfds, 0 if timer and left > 0 else tsp, 0)  # 0: no timeout
         if r < 0:  # a signal: Python's handler runs on the way back
+            ist[ARRIVAL] = now_ns(CLOCK_MONOTONIC, ts)
+            return FALLBACK
+        if nfds > 3 and fds[7] >> 16 != 0:  # a signal came while the kernel ran (design §9.3)
+            _read(fds[6], ts.ctypes.data, 8)  # drained; Python's handler runs on the way back
             ist[ARRIVAL] = now_ns(CLOCK_MONOTONIC, ts)
             return FALLBACK
         if timer and fds[5] >> 16 != 0:  # the tick is due (messages wait for the next look)
@@ -301,8 +308,9 @@ class CompiledPath:
 
     def __init__(self, conn_fd: int, listener_fd: int | None,
                  peer: tuple[str, int] | None = None) -> None:
-        self.fds = np.array([conn_fd, 0, -1 if listener_fd is None else listener_fd, 0, -1, 0],
-                            np.int32)
+        self.fds = np.array([conn_fd, 0, -1 if listener_fd is None else listener_fd, 0, -1, 0,
+                             -1, 0], np.int32)
+        self._wakeup: tuple[int, int, int] | None = None  # pipe ends, the previous wake-up fd
         self.msghdr = np.zeros(7, np.int64)
         self.iov = np.zeros(2, np.int64)
         self.control = np.zeros(8, np.int64)
@@ -314,20 +322,50 @@ class CompiledPath:
     def arm_ticks(self, first_ns: int, period_ns: int) -> None:
         """The tick timer: a timerfd expiring at ``first_ns`` (CLOCK_MONOTONIC, the
         performance counter's clock) and every ``period_ns`` after, on absolute times."""
-        self.close()
+        self._close_timer()
         fd = _timerfd_create(CLOCK_MONOTONIC, _TFD_NONBLOCK_CLOEXEC)
         if fd < 0:
             raise OSError(ctypes.get_errno(), "timerfd_create failed")
         self.fds[4] = fd
         if not rearm_ticks(self.fds, first_ns, period_ns, self.ts):
-            self.close()
+            self._close_timer()
             raise OSError(ctypes.get_errno(), "timerfd_settime failed")
 
-    def close(self) -> None:
-        """Release the tick timer (idempotent)."""
+    def watch_signals(self) -> bool:
+        """Signals wake the kernel (``fds[6]``): the read end of a pipe that Python's signal
+        handling writes to (``signal.set_wakeup_fd``) while the session runs. Only the main
+        thread can; elsewhere nothing changes and ``False`` is returned."""
+        if self._wakeup is not None:
+            return True
+        r, w = os.pipe2(os.O_NONBLOCK | os.O_CLOEXEC)
+        try:
+            old = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+        except ValueError:  # not the main thread
+            os.close(r)
+            os.close(w)
+            return False
+        self._wakeup = (r, w, old)
+        self.fds[6] = r
+        return True
+
+    def _close_timer(self) -> None:
         if self.fds[4] >= 0:
             os.close(int(self.fds[4]))
             self.fds[4] = -1
+
+    def close(self) -> None:
+        """Release the tick timer and the signal wake-up (idempotent)."""
+        self._close_timer()
+        if self._wakeup is not None:
+            r, w, old = self._wakeup
+            self._wakeup = None
+            self.fds[6] = -1
+            try:
+                signal.set_wakeup_fd(old, warn_on_full_buffer=False)
+            except ValueError:  # pragma: no cover - closed from another thread
+                pass
+            os.close(r)
+            os.close(w)
 
     def source(self) -> tuple[str, int]:
         """The source ``(host, port)`` of the last datagram (UDP)."""

@@ -859,6 +859,7 @@ class _Session:
         if fastpath.AVAILABLE and self.opt.realtime:
             self._compiled = (CompiledPath(self._sock.fileno(), None, self.peer) if self.udp
                               else CompiledPath(self._sock.fileno(), self._listener.fileno()))
+            self._compiled.watch_signals()  # a stop wakes the compiled loop (design §9.3)
             whole = self._inbox_bytes.size // 8 * 8
             self._inbox_values = self._inbox_bytes[:whole].view(np.float64)  # the kernel's
             self._controlled = self.srv._compiled_controller(self.lab)
