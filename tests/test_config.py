@@ -161,13 +161,25 @@ def test_overrides_are_validated():
 
 
 def test_the_configuration_lists_exactly_the_records_and_compensators_the_stages_build():
-    """The names `rtdst.config.registry` accepts are the ones motion and the loop register
-    (design §10.5): validation at the configuration's level cannot drift from what exists."""
-    from rtdst.config.registry import BUILTIN_RECORDS, COMPENSATION_METHODS, check_listed
+    """The names `rtdst.config.registry` accepts are the ones motion and the loop build
+    (design §10.5): validation at the configuration's level cannot drift from what exists; a
+    compensator registered later (a plug-in) becomes a method a configuration may name."""
+    from rtdst.config.registry import (
+        BUILTIN_COMPENSATORS,
+        BUILTIN_RECORDS,
+        check_listed,
+        compensation_methods,
+    )
+    from rtdst.config.schema import Compensation
     from rtdst.motion.records import known_records
-    from rtdst.realtime.compensation import compensator_names
+    from rtdst.realtime.compensation import compensator_names, register
+    from rtdst.realtime.compensation.none import NoCompensation
 
     assert set(known_records()) == set(BUILTIN_RECORDS)
-    assert set(compensator_names()) == set(COMPENSATION_METHODS)
+    assert set(BUILTIN_COMPENSATORS) <= set(compensator_names()) == set(compensation_methods())
     with pytest.raises(ValueError, match=r"not listed in rtdst\.config\.registry"):
-        check_listed("compensation method", "smith", COMPENSATION_METHODS)
+        check_listed("built-in record", "kobe", BUILTIN_RECORDS)
+    with pytest.raises(ValueError, match="unknown compensation method 'plug-in"):
+        Compensation(method="plug-in (config test)")
+    register("plug-in (config test)")(type("PlugIn", (NoCompensation,), {}))
+    assert Compensation(method="plug-in (config test)").method == "plug-in (config test)"

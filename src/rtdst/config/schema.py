@@ -26,7 +26,7 @@ from pydantic import (
     model_validator,
 )
 
-from rtdst.config.registry import COMPENSATION_METHODS
+from rtdst.config.registry import compensation_methods
 from rtdst.units import G
 
 Ratio = Annotated[float, Field(ge=0.0, lt=1.0)]
@@ -535,7 +535,7 @@ class Compensation(_Section):
     @field_validator("method")
     @classmethod
     def _registered(cls, value: str) -> str:
-        names = COMPENSATION_METHODS
+        names = compensation_methods()
         if value not in names:
             raise ValueError(f"unknown compensation method {value!r}; choose one of "
                              f"{', '.join(names)}")

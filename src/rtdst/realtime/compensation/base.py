@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from rtdst.config.registry import COMPENSATION_METHODS, check_listed
+from rtdst.config.registry import add_compensation_method
 
 if TYPE_CHECKING:
     from rtdst.config.schema import Compensation
@@ -92,7 +92,7 @@ _REGISTRY: dict[str, type[Compensator]] = {}
 def register(name: str) -> Callable[[type[Compensator]], type[Compensator]]:
     """Class decorator: make a :class:`Compensator` available as ``method = name``."""
 
-    check_listed("compensation method", name, COMPENSATION_METHODS)
+    add_compensation_method(name)  # a configuration may name it now (design §10.5)
 
     def decorate(cls: type[Compensator]) -> type[Compensator]:
         if name in _REGISTRY and _REGISTRY[name] is not cls:
