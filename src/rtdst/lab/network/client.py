@@ -25,6 +25,7 @@ import numpy as np
 
 from rtdst.config.schema import NetworkLabConfig
 from rtdst.host.memory import prefaulted
+from rtdst.interrupts import interruptible
 from rtdst.host.timing import timing_stats
 from rtdst.lab.base import Lab, LabError, LabSetup, LimitExceeded, Measurement
 from rtdst.lab.network import channels
@@ -110,7 +111,7 @@ class NetworkLab(Lab):
         self._committed = -1
         self._dt = setup.dt
         self._period_ns = int(setup.dt * 1e9)
-        self.link.connect()
+        interruptible(self.link.connect)  # a stop ends the wait for the lab (design §9.3)
         try:
             self.link.send_id(sizes)
             self._tx.values[1:] = 0.0
