@@ -25,8 +25,8 @@ import numpy as np
 
 from rtdst.config.schema import NetworkLabConfig
 from rtdst.host.memory import prefaulted
-from rtdst.interrupts import interruptible
 from rtdst.host.timing import timing_stats
+from rtdst.interrupts import interruptible
 from rtdst.lab.base import Lab, LabError, LabSetup, LimitExceeded, Measurement
 from rtdst.lab.network import channels
 from rtdst.lab.network.channels import ChannelMap
