@@ -307,19 +307,18 @@ def test_full_order_imported_matrices(tmp_path) -> None:
         assert np.abs(y - x).max() <= 1e-9 * np.abs(x).max()
 
 
-@pytest.mark.parametrize("solver", ["pardiso", "superlu"])
+@pytest.mark.parametrize("solver", ["pardiso", "cholmod", "superlu"])
 def test_indefinite_stiffness_with_a_positive_diagonal(files, monkeypatch, solver) -> None:
     """``K − 2000 M`` (the spectrum shifted below its first mode, ω₁² ≈ 990 (rad/s)², the
     diagonal still positive): refused in one line by the reduction, whichever sparse solver
-    finds it (PARDISO's failed Cholesky, or SuperLU and then a negative eigenvalue)."""
-    import sys
-
+    finds it (PARDISO's or CHOLMOD's failed Cholesky, or SuperLU and then a negative
+    eigenvalue)."""
+    from rtdst.branch import reduce
     from rtdst.branch.reduce import ReductionError
 
-    if solver == "superlu":
-        monkeypatch.setitem(sys.modules, "pypardiso", None)
-    else:
-        pytest.importorskip("pypardiso")
+    if solver != "superlu":
+        pytest.importorskip({"pardiso": "pypardiso", "cholmod": "cholespy"}[solver])
+    monkeypatch.setattr(reduce, "factorisation", lambda: solver)
     cfg, folder = files
     k = sio.mmread(folder / "soil_stiffness.mtx").tocsr()
     m = sio.mmread(folder / "soil_mass.mtx").tocsr()

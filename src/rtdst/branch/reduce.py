@@ -1207,8 +1207,8 @@ def reduce_soil(cfg: SystemConfig, soil: Any, readouts: dict[str, np.ndarray],
             platform_band=PlatformBand(red.band_hz, red.flexibility_tolerance), solver=red.solver,
             progress=progress,
         )
-    except RuntimeError as error:       # PARDISO's Cholesky: K not positive definite
-        if not str(error).startswith("PARDISO"):
+    except RuntimeError as error:       # PARDISO's or CHOLMOD's Cholesky: K not definite
+        if not str(error).startswith(("PARDISO", "CHOLMOD")):
             raise
         raise ReductionError(f"the soil stiffness is singular or not positive definite: its "
                              f"Cholesky factorisation failed ({error}); check the boundary "
