@@ -219,7 +219,11 @@ def _check(run: Run, m: Moment, out: Path, realtime: bool) -> None:
             assert f"rtdst: {name} ignored: the table is ramping down" in text
     else:  # every step had run when the signal came
         assert run.code == exitcodes.INTERRUPTED, text
-        assert m.marker in ("PHASE write", "STEP 900"), text
+        # where it landed: the last phase or step the run reached (a held moment is there by
+        # construction; a delayed one may land later than its marker on a fast machine)
+        landed = [line for line in run.lines if line.startswith(("PHASE", "STEP"))][-1]
+        assert landed in ("PHASE write", "STEP 900"), text
+        assert not m.hold or m.marker == landed, text
         assert attr_flag(ds, "completed") and ds.sizes["time"] == N_STEPS
         if "stop_requested" in ds.attrs:  # it came before the write: the file says so
             assert ds.attrs["stop_requested"] == f"{name} after the last step (every step ran)"
