@@ -13,6 +13,7 @@ moments are plain delays after a marker.
 
 from __future__ import annotations
 
+import math
 import os
 import queue
 import signal
@@ -121,7 +122,7 @@ def _schedule(realtime: bool) -> list[Moment]:
         Moment("RUN", hup, 0.4),
         Moment("PHASE build", intr, hold=True),   # model build (cached reduction)
         Moment("PHASE simulate", term, hold=True),  # the monolithic simulation
-        Moment("PHASE simulate", hup, 0.3),
+        Moment("PHASE simulate", hup, 0.02),
         Moment("PHASE compile", term, hold=True),   # compilation, warm-up, lab open
         Moment("SAMPLE", hup, hold=True),         # the loop's first step
         Moment("STEP 100", intr, hold=True),
@@ -181,6 +182,12 @@ def _drive(harness: _Harness, i: int, m: Moment) -> Run:
     time.sleep(m.delay)
     if seen[-1].startswith("EXIT"):
         raise AssertionError(f"run {i} ended before {m.marker}:\n" + "\n".join(seen[-40:]))
+    while not harness.lines.empty():  # what came during the delay
+        t, line = harness.lines.get()
+        seen.append(line)
+        if line.startswith(f"EXIT {i} "):  # a fast machine ran past the moment: no signal sent
+            _, _, code, step = line.split()
+            return Run(int(code), int(step), seen, math.nan)
     sent = time.perf_counter()
     harness.proc.send_signal(m.signum)
     if m.again:
@@ -194,6 +201,10 @@ def _drive(harness: _Harness, i: int, m: Moment) -> Run:
 def _check(run: Run, m: Moment, out: Path, realtime: bool) -> None:
     name = signal.Signals(m.signum).name
     text = "\n".join(run.lines)
+    if math.isnan(run.took):  # the run ended within the moment's delay: it must be whole
+        assert not m.hold and run.code == exitcodes.COMPLETE, text
+        assert attr_flag(open_result(out), "completed"), text
+        return
     assert "Traceback" not in text and "Exception ignored" not in text, text
     assert run.code != exitcodes.COMPLETE, f"{name} at {m.marker} was ignored:\n{text}"
     sampled = "SAMPLE" in run.lines
