@@ -178,3 +178,14 @@ def test_the_loop_with_a_perfect_table():
                                s1.heights[None, :] * phi[:-1, None] - r[:-1, None],
                                rtol=0, atol=1e-9)
     assert ts.attrs["rocking_equivalence"] == "modal"
+
+
+def test_an_empty_rocking_history_filters_to_an_empty_one():
+    """A test stopped as its clock started has no samples: the equivalence's filter of its
+    recorded rocking is empty too (it was an error from scipy's sosfilt)."""
+    cfg = paper_config()
+    s1 = build_building(next(b for b in cfg.buildings if b.name == "S1"))
+    for name in ("first_storey", "base_shear"):
+        eq = RockingEquivalence.design(s1, name, DT)
+        assert eq.apply(np.zeros(0)).shape == (0,)
+        assert eq.apply(np.ones(3)).shape == (3,)

@@ -130,7 +130,8 @@ def _schedule(realtime: bool) -> list[Moment]:
         Moment("STEP 700", hup, hold=True),
         Moment("STEP 900", intr, 0.05),
         Moment("PHASE write", term, hold=True),   # after every step ran, before the file
-    ]
+        *([Moment("running the test in real time at 1024 Hz …", term)] if realtime else []),
+    ]  # the last: as the clock starts, before the first sample or in the first steps
 
 
 @dataclass

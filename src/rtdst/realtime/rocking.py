@@ -242,8 +242,10 @@ class RockingEquivalence:
         return np.zeros((self.sos.shape[0], 2))
 
     def apply(self, rocking: np.ndarray) -> np.ndarray:
-        """``r = K[φ̈]`` of a whole recorded ``φ̈`` history, from rest (as the loop steps it)."""
-        return signal.sosfilt(self.sos, np.asarray(rocking, dtype=float))
+        """``r = K[φ̈]`` of a whole recorded ``φ̈`` history, from rest (as the loop steps it);
+        an empty history (a test stopped before its first step) gives an empty one."""
+        rocking = np.asarray(rocking, dtype=float)
+        return signal.sosfilt(self.sos, rocking) if rocking.size else rocking.copy()
 
     def new_correction(self) -> ReadingCorrection:
         """The reading correction's arrays, at rest (empty for the kinematic one)."""
