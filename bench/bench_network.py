@@ -55,6 +55,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from contextlib import nullcontext
 from pathlib import Path
 
@@ -166,6 +167,22 @@ def floor_server(udp: bool, ready_fd: int) -> None:
         conn.sendall(out)
 
 
+def _paced(count: int) -> Iterator[int]:
+    """``0 … count−1``, each at its deadline ``t0 + k/RATE`` (sleep, then spin the last
+    0.3 ms), ``t0`` 2 ms from now: a client paced like the loop."""
+    perf = time.perf_counter_ns
+    period = 1e9 / RATE
+    t0 = perf() + 2_000_000
+    for k in range(count):
+        deadline = t0 + int(k * period)
+        left = deadline - perf()
+        if left > 300_000:
+            time.sleep((left - 300_000) * 1e-9)
+        while perf() < deadline:
+            pass
+        yield k
+
+
 def floor_client(udp: bool, port: int, count: int) -> np.ndarray:
     """``count`` paced round trips at 1024 Hz (sleep, then spin the last 0.3 ms)."""
     if udp:
@@ -181,15 +198,7 @@ def floor_client(udp: bool, port: int, count: int) -> np.ndarray:
     reply = memoryview(bytearray(MESSAGE))
     rtt = np.zeros(count)
     perf = time.perf_counter_ns
-    period = 1e9 / RATE
-    t0 = perf() + 2_000_000
-    for k in range(count):
-        deadline = t0 + int(k * period)
-        left = deadline - perf()
-        if left > 300_000:
-            time.sleep((left - 300_000) * 1e-9)
-        while perf() < deadline:
-            pass
+    for k in _paced(count):
         a = perf()
         if udp:
             for p in parts:
@@ -424,15 +433,7 @@ def openfresco_client(udp: bool, port: int, count: int, datagram: int = 512) -> 
     view = memoryview(reply)
     rtt = np.zeros(count)
     perf = time.perf_counter_ns
-    period = 1e9 / RATE
-    t0 = perf() + 2_000_000
-    for k in range(count):
-        deadline = t0 + int(k * period)
-        left = deadline - perf()
-        if left > 300_000:
-            time.sleep((left - 300_000) * 1e-9)
-        while perf() < deadline:
-            pass
+    for k in _paced(count):
         a = perf()
         if k:
             write(commit)
