@@ -17,6 +17,15 @@ from rtdst.config import SystemConfig
 from rtdst.substructures.soil import grid_lines
 
 
+def _materials(cfg: SystemConfig) -> dict[str, dict]:
+    """The ``[soil.mesh] materials`` of the block's layers and platforms, by group name."""
+    out = {f"layer{i + 1}": la.model_dump(exclude={"thickness"})
+           for i, la in enumerate(cfg.soil.layers)}
+    out |= {p.name: {"youngs_modulus": p.youngs_modulus, "density": p.density,
+                     "poisson_ratio": p.poisson_ratio} for p in cfg.platforms}
+    return out
+
+
 def _start(name: str):
     import gmsh
 
@@ -75,10 +84,7 @@ def block_msh(cfg: SystemConfig, path: Path) -> dict[str, Any]:
     gmsh.model.mesh.generate(2)
     gmsh.write(str(path))
     gmsh.finalize()
-    materials = {f"layer{i + 1}": la.model_dump(exclude={"thickness"})
-                 for i, la in enumerate(soil.layers)}
-    materials |= {p.name: {"youngs_modulus": p.youngs_modulus, "density": p.density,
-                           "poisson_ratio": p.poisson_ratio} for p in cfg.platforms}
+    materials = _materials(cfg)
     side = soil.lateral_boundary
     return {"soil.kind": "mesh",
             "soil.mesh": {"file": str(path), "materials": materials,
@@ -212,10 +218,7 @@ def block_msh_3d(cfg: SystemConfig, path: Path) -> dict[str, Any]:
     gmsh.model.mesh.generate(3)
     gmsh.write(str(path))
     gmsh.finalize()
-    materials = {f"layer{i + 1}": la.model_dump(exclude={"thickness"})
-                 for i, la in enumerate(soil.layers)}
-    materials |= {p.name: {"youngs_modulus": p.youngs_modulus, "density": p.density,
-                           "poisson_ratio": p.poisson_ratio} for p in cfg.platforms}
+    materials = _materials(cfg)
     side = soil.lateral_boundary
     boundaries = {"bottom": "fixed"} | {k: side for k in ("left", "right", "front", "back")}
     return {"soil.kind": "mesh",
