@@ -123,7 +123,6 @@ def _run_failures() -> tuple[type[BaseException], ...]:
 
 def exit_code_of(error: BaseException) -> tuple[int, str]:
     """The exit code and the one-line message for an error that ended a command."""
-    from rtdst.config import ConfigError
     from rtdst.lab.base import LabError
 
     name = type(error).__name__

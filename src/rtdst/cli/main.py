@@ -25,17 +25,17 @@ from rtdst.cli.common import (
     CpusAwakeOpt,
     ForceOpt,
     SetOpt,
+    check_outputs,
     console,
     err,
     fail,
     guarded,
     input_files,
+    load,
     parse_sets,
     state,
     warn,
 )
-from rtdst.cli.common import check_outputs as _check_outputs
-from rtdst.cli.common import load as _load
 from rtdst.cli.identify import identify_command
 from rtdst.cli.lab import lab_app
 from rtdst.config import ConfigError, SystemConfig, paper_template
@@ -50,7 +50,6 @@ app = typer.Typer(
     epilog=exitcodes.help_text(),
 )
 app.add_typer(lab_app, name="lab")
-_parse_sets = parse_sets
 
 
 @app.callback()
@@ -65,7 +64,6 @@ ConfigArg = Annotated[
 ]
 
 
-_fail = fail
 
 
 @contextmanager
@@ -147,7 +145,7 @@ def init(
 
     if soil is not None and soil not in KINDS:
         fail(f"--soil {soil!r}: choose one of {', '.join(KINDS)}")
-    _check_outputs({"PATH": path}, [], force)
+    check_outputs({"PATH": path}, [], force)
     write_text(path, paper_template() if soil is None else soil_template(soil))
     console.print(f"wrote {path} (the paper's system; every value says where it comes from)"
                   if soil is None else f"wrote {path} (the paper's buildings on a soil "
@@ -190,7 +188,7 @@ def modes(
     from rtdst.config.sizes import check_soil_size
     from rtdst.results import write_text
 
-    cfg = _load(config, sets=set_)
+    cfg = load(config, sets=set_)
     outputs = {"--vtk": vtk, "--json": json_out, "--export": export}
     if export is not None and export.suffix.lower() not in (".nc", ".npz"):
         from rtdst.substructures.imported import SoilImportError, matrix_files
@@ -199,7 +197,7 @@ def modes(
             outputs.update({f"--export ({k})": p for k, p in matrix_files(export).items()})
         except SoilImportError:
             fail(f"--export {export}: write .mtx or .hb (matrices) or .nc or .npz (modes)")
-    _check_outputs(outputs, input_files(config, *map(Path, cfg.soil.files().values())), force)
+    check_outputs(outputs, input_files(config, *map(Path, cfg.soil.files().values())), force)
     if cfg.soil.kind == "rigid":
         fail("soil.kind is 'rigid': there is no soil to reduce")
     if vtk is not None and cfg.soil.kind != "fe":
@@ -296,9 +294,9 @@ def simulate(
     from rtdst.workflow import build, check_run_size, excitation_for
     from rtdst.workflow import simulate as run_simulation
 
-    cfg = _load(config, _option_overrides(record=record, pga=_pga(pga), duration=duration,
+    cfg = load(config, _option_overrides(record=record, pga=_pga(pga), duration=duration,
                                           rate=_rate(dt)), set_)
-    _check_outputs({"--out": out, "--summary": summary, "--mat": mat},
+    check_outputs({"--out": out, "--summary": summary, "--mat": mat},
                    _record_inputs(cfg, config), force, _RUN_SUFFIXES)
     base_dir = None if config is None else config.parent
     _warn(check_run_size(cfg, base_dir, "full" if full_order else "reduced", test=False))
@@ -380,9 +378,9 @@ def run_test_command(
     base_dir = None if config is None else config.parent
 
     def prepare() -> tuple[SystemConfig, Any, Any, Any]:
-        cfg = _load(config, _option_overrides(record=record, pga=_pga(pga), duration=duration,
+        cfg = load(config, _option_overrides(record=record, pga=_pga(pga), duration=duration,
                                               rate=rate, lab=lab, coupling=coupling), set_)
-        _check_outputs({"--out": out, "--summary": summary, "--mat": mat},
+        check_outputs({"--out": out, "--summary": summary, "--mat": mat},
                        _record_inputs(cfg, config), force, _RUN_SUFFIXES)
         _warn(check_run_size(cfg, base_dir, "reduced", test=True))
         with _progress() as progress:
@@ -506,7 +504,7 @@ def compare_command(
         write_summary,
     )
 
-    _check_outputs({"--summary": summary}, input_files(None, test_file, simulation_file),
+    check_outputs({"--summary": summary}, input_files(None, test_file, simulation_file),
                    force)
     test, simulation = open_result(test_file), open_result(simulation_file)
     if test_file.resolve() == simulation_file.resolve():
