@@ -31,7 +31,7 @@ from rtdst.config.sizes import (
     record_fit_warnings,
     record_warnings,
 )
-from rtdst.interrupts import check_stop, interruptible
+from rtdst.interrupts import StopSignal, check_stop, interruptible, stop_requested
 from rtdst.lab import Lab, lab_from_config
 from rtdst.lab.factory import table_limits
 from rtdst.motion import Excitation, G, Record, load_record, make_excitation, prepare
@@ -103,7 +103,7 @@ def run_test(model: SystemModel, motion: Record | Excitation | None = None, *,
     the stop; ``attrs["stopped_because"]`` says why. ``rt_priority`` and ``cpus_awake``: the
     loop's real-time conditions (:func:`~rtdst.realtime.executive.run_realtime`).
     ``on_start()`` is called once everything slow is done (compilation, warm-up, the lab
-    connected), just before the clock starts. A stop signal before then raises
+    connected), just before the clock starts. A stop signal before the first sample raises
     :class:`~rtdst.interrupts.StopSignal` at the next safe point (design §9.3).
     """
     cfg = model.config
@@ -147,6 +147,10 @@ def run_test(model: SystemModel, motion: Record | Excitation | None = None, *,
             on_start=on_start)
     finally:
         test.close()  # idempotent: closed already unless the loop itself failed
+    if outcome.steps_done == 0 and outcome.cause == "signal":
+        # stopped as the clock started, before a first sample: as a stop before the loop,
+        # nothing to keep (design §9.3)
+        raise StopSignal(stop_requested())
     result = result_of_test(test, outcome)
     attrs = _run_attrs(model, exc, "test")
     attrs.update({"coupling": tc.coupling, "lab": cfg.test.lab,

@@ -399,9 +399,6 @@ def run_test_command(
         with _progress() as progress:
             progress("preparing the test (compiling the loop)", 0.0)
             ts = run_test(model, exc, realtime=False, progress=progress, base_dir=base_dir)
-    if ts.sizes["time"] == 0 and ts.attrs.get("stop_cause") == "signal":
-        # stopped as the clock started, before a first sample: nothing to keep (design §9.3)
-        raise StopSignal(interrupts.stop_requested())
     late = interrupts.pending()
     if late:  # after the last step: the file is complete and says that the stop came
         interrupts.honour()
