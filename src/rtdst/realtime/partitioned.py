@@ -27,13 +27,13 @@ Couplings (design §2.5):
 
 :func:`spectral_radius` gives the radius of the linearised coupled step (elastic buildings,
 ideal lab) for either coupling; :class:`PartitionedTest` refuses a loop whose radius exceeds
-one unless told otherwise. The per-step work is one compiled kernel (:func:`_loop_step`),
-specialised at build time on the soil's step kernel, over arrays allocated once.
+one unless told otherwise. The per-step work is one compiled kernel (:func:`loop_step`),
+specialised at build time on the soil's and the compensator's kernels and cached on disk
+(:mod:`rtdst.realtime.specialise`), over arrays allocated once.
 """
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass, replace
 from typing import Literal, NamedTuple
 
@@ -51,6 +51,7 @@ from rtdst.lab.base import Lab, LabSetup, TableLimits, validate_measurement
 from rtdst.lab.stopping import LabStop
 from rtdst.motion import Excitation
 from rtdst.realtime.compensation import Compensator, CompensatorContext, build_compensator
+from rtdst.realtime.compensation.none import passthrough_kernel
 from rtdst.realtime.rocking import (
     Equivalence,
     ReadingCorrection,
@@ -58,7 +59,8 @@ from rtdst.realtime.rocking import (
     correction_step,
     rocking_step,
 )
-from rtdst.realtime.soil_step import AttachedBuilding, SoilStateSpace
+from rtdst.realtime.soil_step import DENSE_KERNELS, AttachedBuilding, SoilStateSpace
+from rtdst.realtime.specialise import specialise
 from rtdst.solvers import newmark
 from rtdst.solvers.bundles import building_state, pack_buildings
 from rtdst.solvers.kernels import (
@@ -580,68 +582,69 @@ def _record_soil(kgrp, live, row) -> bool:
     return finite
 
 
-@functools.cache
-def _make_loop_step(soil_step, soil_output, soil_propagate, soil_complete, compensate):
-    """The per-step kernel, specialised on the soil's and the compensator's compiled kernels
-    (design §10.3); cached, so each set of kernels is compiled once per process."""
+# The kernels the loop step is built around (design §10.3): placeholders, bound per test by
+# :func:`~rtdst.realtime.specialise.specialise` (these defaults: the dense soil, no compensation).
+soil_step, soil_propagate, soil_complete, soil_output = DENSE_KERNELS
+compensate = passthrough_kernel
 
-    @njit(nogil=True)
-    def loop_step(k, meas, frame):
-        """Steps 2–5 of the loop at step ``k`` (module docstring) on a :class:`LoopFrame`;
-        returns a status code."""
-        par, coef, ug, g, soil_arrays = frame.par, frame.coef, frame.ug, frame.g, frame.soil
-        live, phys_m, phys_h, spec = frame.live, frame.phys_m, frame.phys_h, frame.spec
-        b, slin = frame.b, frame.slin
-        st, imp, comp, rec = frame.bstate, frame.imp, frame.comp, frame.rec
-        npl = live.lag.shape[0]
-        kgrp = g.shape[1]
-        row = rec[k]
-        cmd, lag = live.cmd, live.lag
-        col = _NFIXED + 6 * npl
-        _physical_building(k, meas, par, ug, g, live, phys_m, phys_h, spec, row, col)
-        col += 3 * phys_m.size
-        if par[_STAB] != 0.0 and k > 0:
-            # 3+4 solved together: numerical buildings and the soil's output at t_k
-            soil_propagate(*soil_arrays, live.state, live.u_prev, live.ypre)
-            iters, code = _implicit_buildings_and_soil(k, par, coef, ug, live, kgrp, b, st, imp)
-            if code != OK:
-                return code
-            soil_complete(*soil_arrays, live.state, live.u_now, live.ypre, live.y)
-            _record_coupled_buildings(k, ug, npl, live, b, st, row, col)
+
+@njit(cache=True, nogil=True)
+def loop_step(k, meas, frame):
+    """Steps 2–5 of the loop at step ``k`` (module docstring) on a :class:`LoopFrame`;
+    returns a status code. A template: each test runs it specialised on its soil's and
+    compensator's kernels (:func:`~rtdst.realtime.specialise.specialise`, design §10.3)."""
+    par, coef, ug, g, soil_arrays = frame.par, frame.coef, frame.ug, frame.g, frame.soil
+    live, phys_m, phys_h, spec = frame.live, frame.phys_m, frame.phys_h, frame.spec
+    b, slin = frame.b, frame.slin
+    st, imp, comp, rec = frame.bstate, frame.imp, frame.comp, frame.rec
+    npl = live.lag.shape[0]
+    kgrp = g.shape[1]
+    row = rec[k]
+    cmd, lag = live.cmd, live.lag
+    col = _NFIXED + 6 * npl
+    _physical_building(k, meas, par, ug, g, live, phys_m, phys_h, spec, row, col)
+    col += 3 * phys_m.size
+    if par[_STAB] != 0.0 and k > 0:
+        # 3+4 solved together: numerical buildings and the soil's output at t_k
+        soil_propagate(*soil_arrays, live.state, live.u_prev, live.ypre)
+        iters, code = _implicit_buildings_and_soil(k, par, coef, ug, live, kgrp, b, st, imp)
+        if code != OK:
+            return code
+        soil_complete(*soil_arrays, live.state, live.u_now, live.ypre, live.y)
+        _record_coupled_buildings(k, ug, npl, live, b, st, row, col)
+    else:
+        iters, code = _lagged_buildings(k, par, coef, ug, kgrp, live, b, slin, st, row, col)
+        if code != OK:
+            return code
+        # 4. the soil (Eq. 8): exact FOH step to t_k, outputs at t_k
+        if k == 0:
+            soil_output(*soil_arrays, live.state, live.u_now, live.y)
         else:
-            iters, code = _lagged_buildings(k, par, coef, ug, kgrp, live, b, slin, st, row, col)
-            if code != OK:
-                return code
-            # 4. the soil (Eq. 8): exact FOH step to t_k, outputs at t_k
-            if k == 0:
-                soil_output(*soil_arrays, live.state, live.u_now, live.y)
-            else:
-                soil_step(*soil_arrays, live.state, live.u_prev, live.u_now, live.y)
-        finite = _record_soil(kgrp, live, row)
-        # 5. the next table command ü_g1 + ü_c + K[φ̈_c], compensated from what was sent at
-        # k and what the table achieved (the last step only updates the estimates)
-        pp = int(par[_PHYS])
-        achieved = meas[phys_m.size]
-        sent = cmd[0]
-        last = k + 1 >= ug.shape[0]
-        cmd[3] = rocking_step(live.rock_sos, live.rock_state, lag[pp, 1])
-        if not last:
-            cmd[1] = ug[k + 1, pp] + lag[pp, 0] + cmd[3]
-            cmd[2] = lag[pp, 1]
-        command = compensate(k, cmd[1], achieved, sent, comp)
-        if not last:
-            cmd[0] = command
-            finite = finite and np.isfinite(command)
-            rec[k + 1, _DESIRED] = cmd[1]
-        diag = comp[0]
-        row[_SENT] = sent
-        row[_ACHIEVED] = achieved
-        row[_DELAY] = diag[0]
-        row[_GAIN] = diag[1]
-        row[_ITERS] = iters
-        return OK if finite else NOT_FINITE
+            soil_step(*soil_arrays, live.state, live.u_prev, live.u_now, live.y)
+    finite = _record_soil(kgrp, live, row)
+    # 5. the next table command ü_g1 + ü_c + K[φ̈_c], compensated from what was sent at
+    # k and what the table achieved (the last step only updates the estimates)
+    pp = int(par[_PHYS])
+    achieved = meas[phys_m.size]
+    sent = cmd[0]
+    last = k + 1 >= ug.shape[0]
+    cmd[3] = rocking_step(live.rock_sos, live.rock_state, lag[pp, 1])
+    if not last:
+        cmd[1] = ug[k + 1, pp] + lag[pp, 0] + cmd[3]
+        cmd[2] = lag[pp, 1]
+    command = compensate(k, cmd[1], achieved, sent, comp)
+    if not last:
+        cmd[0] = command
+        finite = finite and np.isfinite(command)
+        rec[k + 1, _DESIRED] = cmd[1]
+    diag = comp[0]
+    row[_SENT] = sent
+    row[_ACHIEVED] = achieved
+    row[_DELAY] = diag[0]
+    row[_GAIN] = diag[1]
+    row[_ITERS] = iters
+    return OK if finite else NOT_FINITE
 
-    return loop_step
 
 
 @dataclass
@@ -757,8 +760,9 @@ class PartitionedTest:
         self._bundles = (*bundles, self.compensator.arrays, self.rec)
         self._frame = LoopFrame(*self._bundles)
         kern = self.ss.kernels
-        self._kernel = _make_loop_step(kern.step, kern.output, kern.propagate, kern.complete,
-                                       self.compensator.kernel)
+        self._kernel = specialise(loop_step, soil_step=kern.step, soil_output=kern.output,
+                                  soil_propagate=kern.propagate, soil_complete=kern.complete,
+                                  compensate=self.compensator.kernel)
         self.setup = LabSetup(dt, self.physical.n, self.n_steps, limits or TableLimits(),
                               self.physical.name)
         #: the safe stop, its plan buffer allocated now (design §9.4)

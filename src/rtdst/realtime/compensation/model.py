@@ -39,7 +39,6 @@ default; design §12.10).
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
@@ -73,6 +72,8 @@ from rtdst.realtime.compensation.servo import (
 )
 from rtdst.realtime.inverse import InverseFilter, filter_step
 from rtdst.realtime.rocking import rocking_step
+from rtdst.realtime.soil_step import DENSE_KERNELS
+from rtdst.realtime.specialise import specialise
 
 # parameter slots
 (_DT, _HORIZON, _PLAT, _KGRP, _NPL, _ADAPT, _GMIN, _GMAX, _GRATE, _OBS,
@@ -87,108 +88,109 @@ FLOOR_DAMPINGS = (0.1, 0.15, 0.2, 0.3, 0.5, 0.7)
 """… each with these ``ζ_l``."""
 
 
-@functools.cache
-def make_model_kernel(soil_step):
-    """The compensator kernel, specialised on the soil's compiled step kernel (one per soil
-    kernel: compiled once per process)."""
+#: the soil step the kernel predicts with: a placeholder, bound per test by
+#: :func:`~rtdst.realtime.specialise.specialise` (design §10.3; this default: the dense soil)
+soil_step = DENSE_KERNELS.step
 
-    @njit(nogil=True)
-    def model_kernel(k, desired, achieved, sent, arrays):
-        (diag, par, ug, g, soil_arrays, state, u_now, lag, scratch, ua, ub, y, fit, hist,
-         iphi, ig0, ig1, ic, idv, ist, gphi, gg0, gg1, gc, gdv, gst, est_par, est_state, cbuf,
-         abuf, obs, ost, cmd, rsos, rstate, rscratch, csi, servo, drift) = arrays
-        dt = par[_DT]
-        p = int(par[_PLAT])
-        kgrp = int(par[_KGRP])
-        npl = int(par[_NPL])
-        last = ug.shape[0] - 1
-        n_in = u_now.size
-        nh = hist.shape[1]
-        # the buildings' soil inputs of step k into their history (newest first)
+
+@njit(cache=True, nogil=True)
+def model_kernel(k, desired, achieved, sent, arrays):
+    """The command for step ``k+1`` (module docstring; the seam of design §10.3). A template:
+    each test runs it specialised on its soil's step kernel."""
+    (diag, par, ug, g, soil_arrays, state, u_now, lag, scratch, ua, ub, y, fit, hist,
+     iphi, ig0, ig1, ic, idv, ist, gphi, gg0, gg1, gc, gdv, gst, est_par, est_state, cbuf,
+     abuf, obs, ost, cmd, rsos, rstate, rscratch, csi, servo, drift) = arrays
+    dt = par[_DT]
+    p = int(par[_PLAT])
+    kgrp = int(par[_KGRP])
+    npl = int(par[_NPL])
+    last = ug.shape[0] - 1
+    n_in = u_now.size
+    nh = hist.shape[1]
+    # the buildings' soil inputs of step k into their history (newest first)
+    for c in range(n_in - kgrp):
+        for i in range(nh - 1, 0, -1):
+            hist[c, i] = hist[c, i - 1]
+        hist[c, 0] = u_now[kgrp + c]
+    # outer loop: the table's delay and gain behind the inverse's input sent at step k
+    if k == 0:
+        diag[_D_DELAY] = par[_HORIZON]
+        diag[_D_GAIN] = 1.0
+    elif par[_ADAPT] != 0.0:
+        diag[_D_DELAY] = adaptive_delay_update(est_par, est_state, cbuf, abuf,
+                                               diag[_D_INPUT], achieved)
+        # the gain estimate moves with the signal inside its window; smoothed (time
+        # constant gain_time) so that its wobble does not multiply into the command
+        target = min(max(est_state[GAIN_SLOT], par[_GMIN]), par[_GMAX])
+        diag[_D_GAIN] += par[_GRATE] * (target - diag[_D_GAIN])
+        # and the servo's second-order mismatch behind the same input (design §12.9)
+        servo_update(servo, est_par, est_state, cbuf, achieved, diag[_D_DELAY])
+    # the target at t_{k+1} + h: soil advanced from its state by its own model, record
+    # ahead as it is, the buildings' inputs extrapolated
+    ahead = 1.0 + diag[_D_DELAY] / dt
+    steps = max(1, math.ceil(ahead))
+    for i in range(state.size):
+        scratch[i] = state[i]
+    for j in range(n_in):
+        ua[j] = u_now[j]
+    for i in range(rstate.shape[0]):
+        rscratch[i, 0] = rstate[i, 0]
+        rscratch[i, 1] = rstate[i, 1]
+    before = ug[k, p] + lag[p, 0] + cmd[3]
+    value = before
+    # the table's error against the target at t_k, in the specimen's band (§12.10)
+    low = drift_step(drift, before, achieved, k == 0)
+    # the yielding specimen's pull on the table: its shadow to t_k under the measured
+    # table acceleration, then over the horizon under the target
+    pull = 0.0
+    if par[_CSI] != 0.0:
+        pull = interaction_step(csi, achieved, k == 0)
+        interaction_begin(csi)
+    pull_now = pull
+    pull_before = pull
+    for s in range(1, steps + 1):
+        kk = min(k + s, last)
+        for j in range(kgrp):
+            ub[j] = g[kk, j]
         for c in range(n_in - kgrp):
-            for i in range(nh - 1, 0, -1):
-                hist[c, i] = hist[c, i - 1]
-            hist[c, 0] = u_now[kgrp + c]
-        # outer loop: the table's delay and gain behind the inverse's input sent at step k
-        if k == 0:
-            diag[_D_DELAY] = par[_HORIZON]
-            diag[_D_GAIN] = 1.0
-        elif par[_ADAPT] != 0.0:
-            diag[_D_DELAY] = adaptive_delay_update(est_par, est_state, cbuf, abuf,
-                                                   diag[_D_INPUT], achieved)
-            # the gain estimate moves with the signal inside its window; smoothed (time
-            # constant gain_time) so that its wobble does not multiply into the command
-            target = min(max(est_state[GAIN_SLOT], par[_GMIN]), par[_GMAX])
-            diag[_D_GAIN] += par[_GRATE] * (target - diag[_D_GAIN])
-            # and the servo's second-order mismatch behind the same input (design §12.9)
-            servo_update(servo, est_par, est_state, cbuf, achieved, diag[_D_DELAY])
-        # the target at t_{k+1} + h: soil advanced from its state by its own model, record
-        # ahead as it is, the buildings' inputs extrapolated
-        ahead = 1.0 + diag[_D_DELAY] / dt
-        steps = max(1, math.ceil(ahead))
-        for i in range(state.size):
-            scratch[i] = state[i]
+            ub[kgrp + c] = extrapolate_eval(fit, hist[c], float(s))
+        soil_step(*soil_arrays, scratch, ua, ub, y)
         for j in range(n_in):
-            ua[j] = u_now[j]
-        for i in range(rstate.shape[0]):
-            rscratch[i, 0] = rstate[i, 0]
-            rscratch[i, 1] = rstate[i, 1]
-        before = ug[k, p] + lag[p, 0] + cmd[3]
-        value = before
-        # the table's error against the target at t_k, in the specimen's band (§12.10)
-        low = drift_step(drift, before, achieved, k == 0)
-        # the yielding specimen's pull on the table: its shadow to t_k under the measured
-        # table acceleration, then over the horizon under the target
-        pull = 0.0
+            ua[j] = ub[j]
+        before = value
+        value = ug[kk, p] + y[2 * npl + 2 * p] + rocking_step(rsos, rscratch,
+                                                               y[2 * npl + 2 * p + 1])
         if par[_CSI] != 0.0:
-            pull = interaction_step(csi, achieved, k == 0)
-            interaction_begin(csi)
-        pull_now = pull
-        pull_before = pull
-        for s in range(1, steps + 1):
-            kk = min(k + s, last)
-            for j in range(kgrp):
-                ub[j] = g[kk, j]
-            for c in range(n_in - kgrp):
-                ub[kgrp + c] = extrapolate_eval(fit, hist[c], float(s))
-            soil_step(*soil_arrays, scratch, ua, ub, y)
-            for j in range(n_in):
-                ua[j] = ub[j]
-            before = value
-            value = ug[kk, p] + y[2 * npl + 2 * p] + rocking_step(rsos, rscratch,
-                                                                   y[2 * npl + 2 * p + 1])
-            if par[_CSI] != 0.0:
-                pull_before = pull
-                pull = interaction_advance(csi, value)
-        frac = ahead - (steps - 1)
-        predicted = before + frac * (value - before)
-        # the gain corrects the command of an inverse that leaves the high-pass alone: the
-        # full inverse boosts the lowest frequencies, and a varying gain on them would drift
-        # the table's displacement (its stroke)
-        diag[_D_INPUT] = predicted / diag[_D_GAIN]
-        full = filter_step(iphi, ig0, ig1, ic, idv, ist, predicted, k == 0)
-        plain = filter_step(gphi, gg0, gg1, gc, gdv, gst, predicted, k == 0)
-        command = full + (1.0 / diag[_D_GAIN] - 1.0) * plain
-        # what the model does not predict — the yielding specimen's pull fed forward, and
-        # what the observer still sees — predicted over the same horizon and taken off
-        # through the inverse that leaves the high-pass alone
-        correction = pull_before + frac * (pull - pull_before) - low
-        if par[_OBS] != 0.0:
-            # the observer's model runs with the outer loop's delay and gain, so it sees only
-            # what neither explains (else it would undo the outer loop's correction), and
-            # without the pull the feed-forward accounts for
-            # the command sent less its servo correction: the identified model on it is the
-            # re-tuned table's response to the command (design §12.9)
-            observer_step(obs, sent - servo[1][CORR], achieved - pull_now,
-                          (diag[_D_DELAY] - par[_TAUF]) / dt, diag[_D_GAIN], k == 0)
-            correction += observer_predict(obs, ahead)
-        if par[_OBS] != 0.0 or par[_CSI] != 0.0 or drift[0][0] != 0.0:
-            command -= filter_step(gphi, gg0, gg1, gc, gdv, ost, correction, k == 0)
-        # the servo re-tuned on the whole input of the inverse (design §12.9)
-        command += servo_correct(servo, diag[_D_INPUT] - correction, k == 0)
-        return command
+            pull_before = pull
+            pull = interaction_advance(csi, value)
+    frac = ahead - (steps - 1)
+    predicted = before + frac * (value - before)
+    # the gain corrects the command of an inverse that leaves the high-pass alone: the
+    # full inverse boosts the lowest frequencies, and a varying gain on them would drift
+    # the table's displacement (its stroke)
+    diag[_D_INPUT] = predicted / diag[_D_GAIN]
+    full = filter_step(iphi, ig0, ig1, ic, idv, ist, predicted, k == 0)
+    plain = filter_step(gphi, gg0, gg1, gc, gdv, gst, predicted, k == 0)
+    command = full + (1.0 / diag[_D_GAIN] - 1.0) * plain
+    # what the model does not predict — the yielding specimen's pull fed forward, and
+    # what the observer still sees — predicted over the same horizon and taken off
+    # through the inverse that leaves the high-pass alone
+    correction = pull_before + frac * (pull - pull_before) - low
+    if par[_OBS] != 0.0:
+        # the observer's model runs with the outer loop's delay and gain, so it sees only
+        # what neither explains (else it would undo the outer loop's correction), and
+        # without the pull the feed-forward accounts for
+        # the command sent less its servo correction: the identified model on it is the
+        # re-tuned table's response to the command (design §12.9)
+        observer_step(obs, sent - servo[1][CORR], achieved - pull_now,
+                      (diag[_D_DELAY] - par[_TAUF]) / dt, diag[_D_GAIN], k == 0)
+        correction += observer_predict(obs, ahead)
+    if par[_OBS] != 0.0 or par[_CSI] != 0.0 or drift[0][0] != 0.0:
+        command -= filter_step(gphi, gg0, gg1, gc, gdv, ost, correction, k == 0)
+    # the servo re-tuned on the whole input of the inverse (design §12.9)
+    command += servo_correct(servo, diag[_D_INPUT] - correction, k == 0)
+    return command
 
-    return model_kernel
 
 
 def table_displacement(model, dt: float, command: np.ndarray) -> np.ndarray:
@@ -307,7 +309,7 @@ class ModelCompensator(Compensator):
                        live["rock_state"], context.rocking.new_state(), csi, servo,
                        self.drift.new_arrays() if self.drift is not None
                        else DriftLoop.idle_arrays(dt))
-        self.kernel = make_model_kernel(soil.kernels.step)
+        self.kernel = specialise(model_kernel, soil_step=soil.kernels.step)
 
 
 def _hold(n: int) -> np.ndarray:
