@@ -43,7 +43,6 @@ import numba
 from numba import njit
 from numba.core.registry import CPUDispatcher
 
-import rtdst
 from rtdst.version import __version__
 
 log = logging.getLogger(__name__)
@@ -66,7 +65,7 @@ def kernel_dir() -> Path:
 def _package_digest() -> str:
     """A hash of every source file of rtdst (a template's callees live anywhere in it)."""
     h = hashlib.sha256()
-    root = Path(rtdst.__file__).parent
+    root = Path(__file__).resolve().parents[1]  # the rtdst package
     for path in sorted(root.rglob("*.py")):
         h.update(str(path.relative_to(root)).encode())
         h.update(path.read_bytes())
