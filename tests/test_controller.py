@@ -156,10 +156,11 @@ def _run(b, lab: VirtualLab, ist, fst, ctl, rows: int = 64):
     ext = np.zeros(3 * 2 + 4)
     tx = np.zeros(ND)
     code = ctrl.control_virtual(
-        path.fds, inbox.view(np.float64), inbox, NB, path.msghdr, path.iov,
-        path.control, path.ts, ist, fst, np.zeros(fp.MAX_GAPS), np.zeros(6), np.array([2]),
-        np.ones(1), tx, ext, np.array([0, 1, 2]), np.ones(3), path.addr, ctl, arrays, limits,
-        ref, shear, block, pos, spare)
+        NB, path.wire, fp.Inbox(inbox.view(np.float64), inbox),
+        fp.SessionState(ist, fst, np.zeros(fp.MAX_GAPS)),
+        fp.ChannelArrays(np.zeros(6), np.array([2]), np.ones(1), tx, ext, np.array([0, 1, 2]),
+                         np.ones(3)), ctl, ctrl.VirtualSide(arrays, limits, ref, shear),
+        ctrl.RecordBlock(block, pos, spare))
     return code, block[:pos[0]], ref
 
 

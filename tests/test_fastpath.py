@@ -50,14 +50,16 @@ class Side:
         self.src = np.zeros(6)
         self.ext = np.array([2.0, 4.0, 6.0])
         self.tx = np.zeros(ND)
+        self.box = fp.Inbox(self.inbox.view(np.float64), self.inbox)
+        self.state = fp.SessionState(self.ist, self.fst, self.gaps)
+        self.chan = fp.ChannelArrays(self.src, np.array([2]), np.ones(1), self.tx, self.ext,
+                                     np.array([0, 1, 2, -1]), np.full(4, 2.0))
 
     def serve(self, wait_s: float = 0.05) -> int:
-        p = self.path
-        return fp.serve_until(time.perf_counter_ns() + int(wait_s * 1e9), p.fds,
-                              self.inbox.view(np.float64), self.inbox, NB, p.msghdr, p.iov,
-                              p.control, p.ts, self.ist, self.fst, self.gaps, self.src,
-                              np.array([2]), np.ones(1), self.tx, self.ext,
-                              np.array([0, 1, 2, -1]), np.full(4, 2.0), p.addr)
+        return self.serve_until(time.perf_counter_ns() + int(wait_s * 1e9))
+
+    def serve_until(self, deadline: int) -> int:
+        return fp.serve_until(deadline, NB, self.path.wire, self.box, self.state, self.chan)
 
     def front(self) -> float:
         return float(self.inbox[:8].view(np.float64)[0])
@@ -238,12 +240,7 @@ def test_with_the_tick_timer_a_wait_ends_at_its_expiry_and_answers_meanwhile(pai
     side.path.arm_ticks(start + period, period)
     try:
         client.sendall(msg(3, 1.0) + msg(6))
-        code = fp.serve_until(start + 10 * period, side.path.fds,
-                              side.inbox.view(np.float64), side.inbox, NB, side.path.msghdr,
-                              side.path.iov, side.path.control, side.path.ts, side.ist,
-                              side.fst, side.gaps, side.src, np.array([2]), np.ones(1),
-                              side.tx, side.ext, np.array([0, 1, 2, -1]), np.full(4, 2.0),
-                              side.path.addr)
+        code = side.serve_until(start + 10 * period)
         woke = time.perf_counter_ns()
         assert code == fp.WAITED and side.ist[fp.UPDATES] == 1
         assert start + period <= woke <= start + period + 5_000_000

@@ -3,8 +3,7 @@ cycle (design §10.5). Read from the code's own imports (an ``ast`` walk of ``sr
 including those inside functions and under ``TYPE_CHECKING``: a lazy import is still a
 dependency, only a later one.
 
-Also: no function takes more than 15 parameters (kernels take bundles, design §10.4), but
-the few listed in ``STILL_WIDE``.
+Also: no function takes more than 15 parameters (kernels take bundles, design §10.4).
 """
 
 from __future__ import annotations
@@ -142,14 +141,6 @@ def test_the_cycle_finder_finds_a_cycle():
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
 
 
-#: functions still wider than 15 parameters, to be brought to bundles (design §10.4): the lab
-#: server's compiled message path and controller loop, and the typer command of ``lab serve``
-#: (one parameter per option). The list may only shrink: a new wide function fails the test,
-#: and so does an entry that is no longer wide.
-STILL_WIDE = {"rtdst.lab.network.controller.control_virtual",
-              "rtdst.lab.network.fastpath.serve_until", "rtdst.cli.lab.serve"}
-
-
 def test_no_function_takes_more_than_15_parameters():
     wide = []
     for module, path in MODULES.items():
@@ -162,5 +153,4 @@ def test_no_function_takes_more_than_15_parameters():
                     n -= 1
                 if n > 15:
                     wide.append(f"{module}.{node.name}")
-    assert sorted(set(wide) - STILL_WIDE) == []
-    assert sorted(STILL_WIDE - set(wide)) == [], "no longer wide: remove from STILL_WIDE"
+    assert wide == []

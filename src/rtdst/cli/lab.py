@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import inspect
 import json
 import os
+import typing
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.table import Table
@@ -19,6 +24,62 @@ lab_app = typer.Typer(no_args_is_help=True, add_completion=False,
 ConfigOpt = Annotated[Path | None, typer.Argument(
     help="System configuration (TOML): the physical building, the virtual lab, the loop rate "
          "and [test.network]. Omit for the built-in paper system.")]
+
+
+def bundled(command: Callable[..., Any]) -> Callable[..., Any]:
+    """``command`` as typer sees it: each field of a parameter typed by a dataclass of typer
+    options (:class:`Listen`, :class:`Scheduling`) is an option of its own, so the command
+    line is flat while the command takes the bundle."""
+    hints = typing.get_type_hints(command, include_extras=True)
+    flat: list[inspect.Parameter] = []
+    groups: dict[str, tuple[type, list[str]]] = {}
+    for p in inspect.signature(command).parameters.values():
+        kind = hints[p.name]
+        if not dataclasses.is_dataclass(kind):
+            flat.append(p.replace(kind=inspect.Parameter.KEYWORD_ONLY, annotation=kind))
+            continue
+        fields = typing.get_type_hints(kind, include_extras=True)
+        names = [f.name for f in dataclasses.fields(kind)]
+        flat += [inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=f.default,
+                                   annotation=fields[f.name]) for f in dataclasses.fields(kind)]
+        groups[p.name] = (kind, names)
+
+    @functools.wraps(command)
+    def run(**options: Any) -> Any:
+        for name, (kind, names) in groups.items():
+            options[name] = kind(**{n: options.pop(n) for n in names})
+        return command(**options)
+
+    run.__signature__ = inspect.Signature(flat)  # type: ignore[attr-defined]
+    run.__annotations__ = {p.name: p.annotation for p in flat}
+    return run
+
+
+@dataclasses.dataclass(frozen=True)
+class Listen:
+    """Where the server listens and whom it serves."""
+
+    host: Annotated[str, typer.Option(help="Address to bind (loopback unless told).")] = (
+        "127.0.0.1")
+    port: Annotated[int, typer.Option(min=0, max=65535,
+                                      help="Port (0: any free one, printed).")] = 8090
+    udp: Annotated[bool, typer.Option("--udp", help="Serve over UDP instead of TCP.")] = False
+    allow: Annotated[list[str] | None, typer.Option(
+        help="Client address allowed to connect (repeatable; default: any).")] = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Scheduling:
+    """How the server process holds its CPU."""
+
+    cpu: Annotated[int | None, typer.Option(
+        help="Pin the server to this CPU (keep the numerical side on another).")] = None
+    rt_priority: Annotated[int | None, typer.Option(
+        min=1, max=99, help="SCHED_FIFO priority where the OS allows it (root or "
+                            "CAP_SYS_NICE); refused: ordinary scheduling, logged.")] = None
+    spin_us: Annotated[float, typer.Option(
+        help="Busy-wait this long before each controller tick instead of sleeping (µs).")] = 0.0
+    cpus_awake: CpusAwakeOpt = True
 
 
 def _physical(cfg):
@@ -37,17 +98,12 @@ def _load(config: Path | None, sets: list[str] | None):
 
 @lab_app.command()
 @guarded
+@bundled
 def serve(
     config: ConfigOpt = None,
     lab: Annotated[str, typer.Option(help="virtual | ideal | replay | module:Class (a callable"
                                           " (cfg, building) → Lab)")] = "virtual",
-    host: Annotated[str, typer.Option(help="Address to bind (loopback unless told).")]
-    = "127.0.0.1",
-    port: Annotated[int, typer.Option(min=0, max=65535,
-                                      help="Port (0: any free one, printed).")] = 8090,
-    udp: Annotated[bool, typer.Option("--udp", help="Serve over UDP instead of TCP.")] = False,
-    allow: Annotated[list[str] | None, typer.Option(
-        help="Client address allowed to connect (repeatable; default: any).")] = None,
+    listen: Listen = Listen(),
     rate: Annotated[float | None, typer.Option(
         help="Controller rate, Hz (a whole multiple of the loop rate; default 2×).")] = None,
     realtime: Annotated[bool, typer.Option(
@@ -64,15 +120,7 @@ def serve(
     = Path("lab-records"),
     max_sessions: Annotated[int | None, typer.Option(
         help="Stop after this many client sessions (default: serve until Ctrl-C).")] = None,
-    cpu: Annotated[int | None, typer.Option(
-        help="Pin the server to this CPU (keep the numerical side on another).")] = None,
-    rt_priority: Annotated[int | None, typer.Option(
-        min=1, max=99, help="SCHED_FIFO priority where the OS allows it (root or "
-                            "CAP_SYS_NICE); refused: ordinary scheduling, logged.")] = None,
-    spin_us: Annotated[float, typer.Option(
-        help="Busy-wait this long before each controller tick instead of sleeping (µs).")]
-    = 0.0,
-    cpus_awake: CpusAwakeOpt = True,
+    sched: Scheduling = Scheduling(),
     set_: SetOpt = None,
 ) -> None:
     """Serve a lab over SimApp: one client at a time, watchdog, a record of every session."""
@@ -83,18 +131,19 @@ def serve(
     cfg = _load(config, set_)
     building = _physical(cfg)
     base_dir = None if config is None else config.parent
+    cpu, host, port, udp = sched.cpu, listen.host, listen.port, listen.udp
     if cpu is not None and hasattr(os, "sched_getaffinity") and cpu not in (
             cpus := sorted(os.sched_getaffinity(0))):
         fail(f"--cpu {cpu}: not a CPU this process may run on ({', '.join(map(str, cpus))})")
     try:
         channel_map = ChannelMap.resolve(cfg.test.network, building.n)
         options = ServeOptions(loop_dt=1.0 / cfg.analysis.rate_hz, host=host, port=port,
-                               udp=udp, allow=tuple(allow or ()), realtime=realtime,
+                               udp=udp, allow=tuple(listen.allow or ()), realtime=realtime,
                                controller_rate=rate, budget_periods=budget,
                                ramp_down=cfg.test.ramp_down, timeout_s=timeout_ms * 1e-3,
                                record_dir=records, max_sessions=max_sessions,
-                               spin_us=spin_us, cpu=cpu, rt_priority=rt_priority,
-                               cpus_awake=cpus_awake)
+                               spin_us=sched.spin_us, cpu=cpu,
+                               rt_priority=sched.rt_priority, cpus_awake=sched.cpus_awake)
         lab_from_config(cfg, building, base_dir, lab)  # fail now on a bad --lab
     except (ValueError, LabError) as error:
         fail(str(error))

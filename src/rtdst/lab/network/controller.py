@@ -27,6 +27,8 @@ int64 parameters ``ctl`` (:func:`parameters`) and the record's position ``pos``.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
@@ -57,6 +59,10 @@ from rtdst.lab.network.fastpath import (
     TICKS_SINCE_UPDATE,
     UPDATES,
     WAITED,
+    ChannelArrays,
+    Inbox,
+    SessionState,
+    Wire,
     now_ns,
     rearm_ticks,
     serve_until,
@@ -75,6 +81,26 @@ TOUCH = 512  # float64 per page: one page of the spare record block touched per 
 # the updates whose arrival phases the clock (design §11.12): not the first ones (the first
 # command goes before the numerical side's clock starts)
 PHASE_FIRST, PHASE_LAST = 3, 10
+
+
+class RecordBlock(NamedTuple):
+    """Where the compiled loop writes its rows: the record's current ``block``, its
+    position ``pos`` (rows so far, the spare's next page) and the ``spare`` block (flat)."""
+
+    block: np.ndarray
+    pos: np.ndarray
+    spare: np.ndarray
+
+
+class VirtualSide(NamedTuple):
+    """The virtual lab as the compiled loop steps it: its kernel arrays ``lab``, its
+    ``limits`` and reference motion ``ref`` (:func:`~rtdst.lab.base.limit_check`), its storey
+    shears ``shear`` (a view)."""
+
+    lab: VirtualLabArrays
+    limits: np.ndarray
+    ref: np.ndarray
+    shear: np.ndarray
 
 
 def parameters(period_ns: int, budget_ns: int, first_ns: int, spin_ns: int, nper: int,
@@ -192,35 +218,27 @@ def record_row(block: np.ndarray, pos: np.ndarray, spare: np.ndarray, t: float,
 
 
 @njit(nogil=True)
-def control_virtual(fds: np.ndarray, inbox: np.ndarray, inbox_bytes: np.ndarray,
-                    nb: int, msghdr: np.ndarray, iov: np.ndarray, control: np.ndarray,
-                    ts: np.ndarray, ist: np.ndarray, fst: np.ndarray, gaps: np.ndarray,
-                    src: np.ndarray, ctrl_code: np.ndarray, ctrl_factor: np.ndarray,
-                    tx: np.ndarray, ext: np.ndarray, daq_dest: np.ndarray,
-                    daq_factor: np.ndarray, addr: np.ndarray, ctl: np.ndarray,
-                    lab: VirtualLabArrays,
-                    limits: np.ndarray, ref: np.ndarray, shear: np.ndarray,
-                    block: np.ndarray, pos: np.ndarray, spare: np.ndarray) -> int:
+def control_virtual(nb: int, wire: Wire, box: Inbox, state: SessionState,
+                    chan: ChannelArrays, ctl: np.ndarray, side: VirtualSide,
+                    record: RecordBlock) -> int:
     """The real-time controller loop with the virtual lab, compiled (module docstring), until
     something for Python: a code of :func:`~rtdst.lab.network.fastpath.serve_until` other
     than ``WAITED``, ``NO_FIRST_UPDATE``/``WATCHDOG`` (:func:`controller_tick`), ``LIMIT``
     (``ist[LAB_CODE]`` the limit check's code, ``ref[3:5]`` value and bound), ``LAB_FAILED``
     (``ist[LAB_CODE]`` the specimen's status), ``BLOCK_FULL`` (the record's block). Arguments:
-    those of ``serve_until``, then ``ctl``, the lab's kernel arrays, its limits and reference
-    motion, its storey shears (a view) and the record's block, position and spare block."""
+    those of ``serve_until`` but the deadline, then ``ctl``, the virtual lab and the record."""
+    ist, fst, src, ext = state.ist, state.fst, chan.src, chan.ext
+    fds, ts = wire.fds, wire.ts
+    lab = side.lab
     dt = lab.par[DT_SLOT]
     while True:
         left = ist[DEADLINE] - now_ns(CLOCK_MONOTONIC, ts)
         if left > ctl[SPIN]:
-            code = serve_until(ist[DEADLINE] - ctl[SPIN], fds, inbox, inbox_bytes, nb,
-                               msghdr, iov, control, ts, ist, fst, gaps, src, ctrl_code,
-                               ctrl_factor, tx, ext, daq_dest, daq_factor, addr)
+            code = serve_until(ist[DEADLINE] - ctl[SPIN], nb, wire, box, state, chan)
             if code != WAITED:
                 return code
             continue
-        code = serve_until(0, fds, inbox, inbox_bytes, nb, msghdr, iov, control, ts,
-                           ist, fst, gaps, src, ctrl_code, ctrl_factor, tx, ext, daq_dest,
-                           daq_factor, addr)
+        code = serve_until(0, nb, wire, box, state, chan)
         if code != WAITED:
             return code
         now = now_ns(CLOCK_MONOTONIC, ts)
@@ -236,7 +254,7 @@ def control_virtual(fds: np.ndarray, inbox: np.ndarray, inbox_bytes: np.ndarray,
             ist[PHASE_SHIFT] = 0
         if ctl[ROCK]:
             lab.sc[ROCK_SLOT] = src[3]
-        check = limit_check(limits, ref, c, dt, ist[TICK] == 0)  # as Lab.command
+        check = limit_check(side.limits, side.ref, c, dt, ist[TICK] == 0)  # as Lab.command
         if check != status.OK:
             ist[LAB_CODE] = check
             return LIMIT
@@ -246,9 +264,9 @@ def control_virtual(fds: np.ndarray, inbox: np.ndarray, inbox_bytes: np.ndarray,
             return LAB_FAILED
         fst[COMMAND] = c
         t = ist[TICK] * dt
-        take_readings(ext, lab.meas, shear, t)
+        take_readings(ext, lab.meas, side.shear, t)
         ist[TICK] += 1
-        if record_row(block, pos, spare, t, fst[TARGET], c, phase, ext):
+        if record_row(record.block, record.pos, record.spare, t, fst[TARGET], c, phase, ext):
             return BLOCK_FULL
 
 
@@ -277,13 +295,13 @@ def warmup_virtual(lab: VirtualLabArrays, limits: np.ndarray, shear: np.ndarray,
         ctl = parameters(1, 1, 0, 0, 1, False)
         path = fastpath.CompiledPath(b.fileno(), None)
         code = np.zeros(1, np.int64)
-        control_virtual(path.fds, buf.view(np.float64), buf, nb, path.msghdr,
-                        path.iov, path.control, path.ts, ist, np.zeros(4),
-                        np.zeros(fastpath.MAX_GAPS), np.zeros(6), code, np.ones(1),
-                        np.zeros(2), np.zeros(n_ext), code, np.ones(1), path.addr, ctl, lab,
-                        limits,
-                        np.zeros(5), shear, np.zeros((2, n_ext + 3)), np.zeros(2, np.int64),
-                        np.zeros(1))
+        control_virtual(nb, path.wire, Inbox(buf.view(np.float64), buf),
+                        SessionState(ist, np.zeros(4), np.zeros(fastpath.MAX_GAPS)),
+                        ChannelArrays(np.zeros(6), code, np.ones(1), np.zeros(2),
+                                      np.zeros(n_ext), code, np.ones(1)),
+                        ctl, VirtualSide(lab, limits, np.zeros(5), shear),
+                        RecordBlock(np.zeros((2, n_ext + 3)), np.zeros(2, np.int64),
+                                    np.zeros(1)))
     finally:
         a.close()
         b.close()

@@ -31,6 +31,7 @@ import signal
 import socket
 import struct
 import sys
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -60,6 +61,54 @@ _CLOCK_REALTIME, CLOCK_MONOTONIC = 0, 1
 _IGNORED = (1.0, 2.0, 4.0, 5.0)  # open, setup, execute, commitState: nothing to do
 _TFD_NONBLOCK_CLOEXEC, _TFD_TIMER_ABSTIME = 0o4000 | 0o2000000, 1
 _IPPROTO_TCP, _TCP_QUICKACK = 6, 12
+
+
+class Wire(NamedTuple):
+    """A session's socket side (made once by :class:`CompiledPath`): ``fds`` a ``struct
+    pollfd[4]`` as int32 pairs ``[fd, events | revents << 16]`` (the connection or UDP socket,
+    the TCP listener, the tick timer, the signal wake-up pipe; negative fds absent),
+    ``msghdr``/``iov``/``control``/``ts`` scratch for ``recvmsg`` and the clocks, ``addr``
+    (int64[4]): empty for TCP; for UDP a ``sockaddr_in`` for each datagram's source, then the
+    client's."""
+
+    fds: np.ndarray
+    msghdr: np.ndarray
+    iov: np.ndarray
+    control: np.ndarray
+    ts: np.ndarray
+    addr: np.ndarray
+
+
+class Inbox(NamedTuple):
+    """The session's inbox: its bytes ``raw`` (TCP ``_INBOX`` messages, UDP one and a spare
+    byte) and their float64 view ``values``."""
+
+    values: np.ndarray
+    raw: np.ndarray
+
+
+class SessionState(NamedTuple):
+    """The session's state shared with Python: int64 ``ist`` and float64 ``fst`` (the
+    slots above) and the late gaps ``gaps`` (ms)."""
+
+    ist: np.ndarray
+    fst: np.ndarray
+    gaps: np.ndarray
+
+
+class ChannelArrays(NamedTuple):
+    """The resolved channel map (:class:`~rtdst.lab.network.channels.ChannelMap`) and the
+    vectors it maps between: the ctrl sources ``src`` (SI) read through ``ctrl_code``/
+    ``ctrl_factor``; the reply ``tx`` filled from the readings ``ext`` through ``daq_dest``/
+    ``daq_factor``."""
+
+    src: np.ndarray
+    ctrl_code: np.ndarray
+    ctrl_factor: np.ndarray
+    tx: np.ndarray
+    ext: np.ndarray
+    daq_dest: np.ndarray
+    daq_factor: np.ndarray
 
 
 def _libc_functions():
@@ -146,35 +195,31 @@ def now_ns(clock: int, ts: np.ndarray) -> int:
 
 
 @njit(nogil=True)
-def serve_until(deadline: int, fds: np.ndarray, inbox: np.ndarray,
-                inbox_bytes: np.ndarray, nb: int, msghdr: np.ndarray, iov: np.ndarray,
-                control: np.ndarray, ts: np.ndarray, ist: np.ndarray, fst: np.ndarray,
-                gaps: np.ndarray, src: np.ndarray, ctrl_code: np.ndarray,
-                ctrl_factor: np.ndarray, tx: np.ndarray, ext: np.ndarray,
-                daq_dest: np.ndarray, daq_factor: np.ndarray, addr: np.ndarray) -> int:
-    """Serve ordinary messages on ``fds[0]`` until ``deadline`` (perf-counter ns; returns
-    :data:`WAITED`; a deadline passed: what is there now, without waiting), or hand back to
-    Python (:data:`FALLBACK`: the message at the front of the inbox, ``ist[HAVE]`` bytes
-    there, came at ``ist[ARRIVAL]``; :data:`LISTENER`: a client at the listener ``fds[2]``;
-    :data:`SEND_FAILED`: the reply's first ``ist[SENT]`` bytes went out; :data:`ODD_DATAGRAM`:
-    a datagram of ``ist[ODD]`` bytes from another address or too long for the message begun
-    (``ist[HAVE]`` bytes of it in), read and not handled, its source ``addr[:2]``). Over UDP
-    a message may come in several datagrams, gathered in the inbox; the reply goes out in
-    datagrams of the size the client's message began with (``ist[DATAGRAM]``).
+def serve_until(deadline: int, nb: int, wire: Wire, box: Inbox, state: SessionState,
+                chan: ChannelArrays) -> int:
+    """Serve ordinary messages of ``nb`` bytes on ``wire.fds[0]`` until ``deadline``
+    (perf-counter ns; returns :data:`WAITED`; a deadline passed: what is there now, without
+    waiting), or hand back to Python (:data:`FALLBACK`: the message at the front of the
+    inbox, ``ist[HAVE]`` bytes there, came at ``ist[ARRIVAL]``; :data:`LISTENER`: a client at
+    the listener ``fds[2]``; :data:`SEND_FAILED`: the reply's first ``ist[SENT]`` bytes went
+    out; :data:`ODD_DATAGRAM`: a datagram of ``ist[ODD]`` bytes from another address or too
+    long for the message begun (``ist[HAVE]`` bytes of it in), read and not handled, its
+    source ``addr[:2]``). Over UDP a message may come in several datagrams, gathered in the
+    inbox; the reply goes out in datagrams of the size the client's message began with
+    (``ist[DATAGRAM]``); replies go to the client's address (``addr[2:]``), and a datagram
+    from elsewhere is not the client's.
 
-    ``fds`` is a ``struct pollfd[4]`` as int32 pairs ``[fd, events | revents << 16]``: the
-    connection or UDP socket, the TCP listener, the tick timer (a periodic timerfd expiring
-    at every ``deadline`` the caller waits for) and the signal wake-up pipe (Python writes a
-    byte there at every signal, so that a signal that came while the kernel was not waiting
-    still hands back to Python: :data:`FALLBACK`); negative fds absent. With the timer a wait
-    sleeps, without a timeout of its own, until a message or the timer's expiry (which
-    returns :data:`WAITED`): no timer is armed and cancelled for each message (design
-    §11.10).
-    ``msghdr``/``iov``/``control``/``ts`` scratch for ``recvmsg`` and the clocks; ``inbox``
-    the float64 view of ``inbox_bytes`` (TCP ``_INBOX`` messages of ``nb`` bytes, UDP one and
-    a spare byte); the rest the session's state and channel map. ``addr`` (int64[4]): empty
-    for TCP; for UDP a ``sockaddr_in`` for each datagram's source, then the client's (replies
-    go there, and a datagram from elsewhere is not the client's)."""
+    With the tick timer (``fds[4]``, a periodic timerfd expiring at every ``deadline`` the
+    caller waits for) a wait sleeps, without a timeout of its own, until a message or the
+    timer's expiry (which returns :data:`WAITED`): no timer is armed and cancelled for each
+    message (design §11.10). The signal wake-up pipe ``fds[6]`` (Python writes a byte there at
+    every signal) makes a signal that came while the kernel was not waiting still hand back
+    to Python (:data:`FALLBACK`)."""
+    fds, msghdr, iov, control, ts, addr = (wire.fds, wire.msghdr, wire.iov, wire.control,
+                                           wire.ts, wire.addr)
+    inbox, inbox_bytes = box.values, box.raw
+    ist, fst, gaps = state.ist, state.fst, state.gaps
+    src, tx = chan.src, chan.tx
     nd = nb // 8
     cap = inbox_bytes.size
     udp = addr.size == 4
@@ -245,12 +290,12 @@ def serve_until(deadline: int, fds: np.ndarray, inbox: np.ndarray,
             values = inbox[k * nd:(k + 1) * nd]
             action = values[0]
             if action == 3.0:
-                read_ctrl(values, ctrl_code, ctrl_factor, src)
+                read_ctrl(values, chan.ctrl_code, chan.ctrl_factor, src)
                 if not np.isfinite(src[2]):
                     break
                 record_update(ist, fst, gaps, src[2], ist[ARRIVAL], True)
             elif action == 6.0:
-                fill_reply(tx, ext, daq_dest, daq_factor, 0, tx.size)
+                fill_reply(tx, chan.ext, chan.daq_dest, chan.daq_factor, 0, tx.size)
                 sent = 0
                 if udp:  # in the client's datagram size, each whole or not at all
                     dg = ist[DATAGRAM] if ist[DATAGRAM] > 0 else nb
@@ -318,6 +363,7 @@ class CompiledPath:
         self.addr = np.zeros(0 if peer is None else 4, np.int64)
         if peer is not None:
             self.addr[2:] = np.frombuffer(sockaddr_in(*peer), np.int64)
+        self.wire = Wire(self.fds, self.msghdr, self.iov, self.control, self.ts, self.addr)
 
     def arm_ticks(self, first_ns: int, period_ns: int) -> None:
         """The tick timer: a timerfd expiring at ``first_ns`` (CLOCK_MONOTONIC, the
@@ -390,10 +436,10 @@ def warmup() -> None:
         for peer in (None, ("127.0.0.1", 9)):
             path = CompiledPath(b.fileno(), None, peer)
             a.send(np.array([3.0, 0.0]).tobytes())
-            serve_until(0, path.fds, buf.view(np.float64), buf, nb, path.msghdr,
-                        path.iov, path.control, path.ts, ist, np.zeros(4), np.zeros(MAX_GAPS),
-                        np.zeros(6), code, np.ones(1), np.zeros(2), np.zeros(3), code,
-                        np.ones(1), path.addr)
+            serve_until(0, nb, path.wire, Inbox(buf.view(np.float64), buf),
+                        SessionState(ist, np.zeros(4), np.zeros(MAX_GAPS)),
+                        ChannelArrays(np.zeros(6), code, np.ones(1), np.zeros(2),
+                                      np.zeros(3), code, np.ones(1)))
             rearm_ticks(path.fds, 0, 1, path.ts)  # no timer here: compiled, nothing armed
         arrival_from_stamp(0, 0, 0, 0)
         record_update(ist, np.zeros(4), np.zeros(1), 0.0, 0, False)

@@ -65,6 +65,8 @@ from rtdst.lab.network.channels import ChannelMap
 from rtdst.lab.network.controller import (
     CORRECTOR,
     RAMP,
+    RecordBlock,
+    VirtualSide,
     control_virtual,
     controller_tick,
     record_row,
@@ -89,7 +91,10 @@ from rtdst.lab.network.fastpath import (
     TARGET,
     TICK,
     UPDATES,
+    ChannelArrays,
     CompiledPath,
+    Inbox,
+    SessionState,
     arrival_from_stamp,
     fill_reply,
     record_update,
@@ -861,7 +866,11 @@ class _Session:
                               else CompiledPath(self._sock.fileno(), self._listener.fileno()))
             self._compiled.watch_signals()  # a stop wakes the compiled loop (design §9.3)
             whole = self._inbox_bytes.size // 8 * 8
-            self._inbox_values = self._inbox_bytes[:whole].view(np.float64)  # the kernel's
+            self._box = Inbox(self._inbox_bytes[:whole].view(np.float64), self._inbox_bytes)
+            mp = self.map
+            self._state = SessionState(self.ist, self.fst, self.gaps)
+            self._chan = ChannelArrays(self.src, mp.ctrl_code, mp.ctrl_factor, self.tx.values,
+                                       self.ext, mp.daq_dest, mp.daq_factor)
             self._controlled = self.srv._compiled_controller(self.lab)
 
     def _run_lockstep(self) -> None:
@@ -931,16 +940,14 @@ class _Session:
     def _run_compiled(self, ctl: np.ndarray) -> None:
         """The controller loop as one kernel (:func:`~rtdst.lab.network.controller.
         control_virtual`); what it hands back is done here as the Python loop does it."""
-        p, mp, tx, rec = self._compiled, self.map, self.tx, self.rec
+        rec, nb = self.rec, self.sizes.nbytes
         lab: VirtualLab = self.lab
-        arrays, limits, ref, shear = lab.controller_args
+        side = VirtualSide(*lab.controller_args)
+        ref = side.ref
         while True:
-            code = control_virtual(
-                p.fds, self._inbox_values, self._inbox_bytes, self.sizes.nbytes,
-                p.msghdr, p.iov, p.control, p.ts, self.ist, self.fst, self.gaps, self.src,
-                mp.ctrl_code, mp.ctrl_factor, tx.values, self.ext, mp.daq_dest,
-                mp.daq_factor, p.addr, ctl, arrays, limits, ref, shear, rec.blocks[-1], rec.pos,
-                rec.spare_flat)
+            code = control_virtual(nb, self._compiled.wire, self._box, self._state, self._chan,
+                                   ctl, side, RecordBlock(rec.blocks[-1], rec.pos,
+                                                          rec.spare_flat))
             if self.tick:
                 lab.advanced_to(self.tick - 1)
             check_stop()  # the kernel returns at a signal, Python's handler ran on the way
@@ -972,12 +979,8 @@ class _Session:
 
     def _serve(self, until_ns: int) -> None:
         """Wait until ``until_ns`` in the compiled message path (design §11.9)."""
-        p, mp, tx = self._compiled, self.map, self.tx
-        self._handback(serve_until(
-            until_ns, p.fds, self._inbox_values, self._inbox_bytes, self.sizes.nbytes,
-            p.msghdr, p.iov, p.control, p.ts, self.ist, self.fst, self.gaps, self.src,
-            mp.ctrl_code, mp.ctrl_factor, tx.values, self.ext, mp.daq_dest, mp.daq_factor,
-            p.addr))
+        self._handback(serve_until(until_ns, self.sizes.nbytes, self._compiled.wire, self._box,
+                                   self._state, self._chan))
 
     def _handback(self, code: int) -> None:
         """What the compiled message path handed back, done as the Python path does it."""
