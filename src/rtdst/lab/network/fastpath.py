@@ -34,7 +34,7 @@ import sys
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, typeof
 
 from rtdst.lab.network.channels import fill_daq, read_ctrl
 
@@ -417,6 +417,13 @@ class CompiledPath:
         """The source ``(host, port)`` of the last datagram (UDP)."""
         raw = self.addr[:2].tobytes()
         return socket.inet_ntoa(raw[4:8]), int.from_bytes(raw[2:4], "big")
+
+
+def entry(kernel, *args):
+    """``kernel``'s compiled entry for the types of ``args``: a call from Python then skips
+    numba's type dispatch, which for named tuples of arrays costs more than the call itself
+    (design §10.7); compiled here if it was not yet."""
+    return kernel.compile(tuple(typeof(a) for a in args))
 
 
 def sockaddr_in(host: str, port: int) -> bytes:

@@ -871,6 +871,9 @@ class _Session:
             self._state = SessionState(self.ist, self.fst, self.gaps)
             self._chan = ChannelArrays(self.src, mp.ctrl_code, mp.ctrl_factor, self.tx.values,
                                        self.ext, mp.daq_dest, mp.daq_factor)
+            self._serve_until = fastpath.entry(serve_until, 0, self.sizes.nbytes,
+                                               self._compiled.wire, self._box, self._state,
+                                               self._chan)
             self._controlled = self.srv._compiled_controller(self.lab)
 
     def _run_lockstep(self) -> None:
@@ -944,10 +947,11 @@ class _Session:
         lab: VirtualLab = self.lab
         side = VirtualSide(*lab.controller_args)
         ref = side.ref
+        args = (nb, self._compiled.wire, self._box, self._state, self._chan, ctl, side)
+        kernel = fastpath.entry(control_virtual, *args,
+                                RecordBlock(rec.blocks[-1], rec.pos, rec.spare_flat))
         while True:
-            code = control_virtual(nb, self._compiled.wire, self._box, self._state, self._chan,
-                                   ctl, side, RecordBlock(rec.blocks[-1], rec.pos,
-                                                          rec.spare_flat))
+            code = kernel(*args, RecordBlock(rec.blocks[-1], rec.pos, rec.spare_flat))
             if self.tick:
                 lab.advanced_to(self.tick - 1)
             check_stop()  # the kernel returns at a signal, Python's handler ran on the way
@@ -979,8 +983,8 @@ class _Session:
 
     def _serve(self, until_ns: int) -> None:
         """Wait until ``until_ns`` in the compiled message path (design §11.9)."""
-        self._handback(serve_until(until_ns, self.sizes.nbytes, self._compiled.wire, self._box,
-                                   self._state, self._chan))
+        self._handback(self._serve_until(until_ns, self.sizes.nbytes, self._compiled.wire,
+                                         self._box, self._state, self._chan))
 
     def _handback(self, code: int) -> None:
         """What the compiled message path handed back, done as the Python path does it."""
