@@ -153,13 +153,14 @@ def _run(b, lab: VirtualLab, ist, fst, ctl, rows: int = 64):
     inbox = np.zeros(8 * NB, np.uint8)
     block, pos, spare = np.zeros((rows, 4 + 3 * 2 + 3)), np.zeros(2, np.int64), np.empty(64)
     arrays, limits, ref, shear = lab.controller_args
-    ext = np.zeros(3 * 2 + 4)
+    ext = np.zeros(3 * 2 + 6)
     tx = np.zeros(ND)
     code = ctrl.control_virtual(
         NB, path.wire, fp.Inbox(inbox.view(np.float64), inbox),
         fp.SessionState(ist, fst, np.zeros(fp.MAX_GAPS)),
-        fp.ChannelArrays(np.zeros(6), np.array([2]), np.ones(1), tx, ext, np.array([0, 1, 2]),
-                         np.ones(3)), ctl, ctrl.VirtualSide(arrays, limits, ref, shear),
+        fp.ChannelArrays(np.zeros(8), np.array([2]), np.ones(1), tx, ext, np.array([0, 1, 2]),
+                         np.ones(3)), ctl,
+        ctrl.VirtualSide(arrays, limits, ref, shear, np.zeros((2, 2)), np.zeros((2, 2))),
         ctrl.RecordBlock(block, pos, spare))
     return code, block[:pos[0]], ref
 

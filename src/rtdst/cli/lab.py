@@ -104,6 +104,10 @@ def serve(
     lab: Annotated[str, typer.Option(help="virtual | ideal | replay | module:Class (a callable"
                                           " (cfg, building) → Lab)")] = "virtual",
     listen: Listen = Listen(),
+    channels: Annotated[str | None, typer.Option(
+        help="A named channel map in the place of [test.network]'s ctrl and daq: opensees "
+             "(OpenSees' genericClient on the platform's translation), opensees-rocking (and "
+             "its rotation).")] = None,
     rate: Annotated[float | None, typer.Option(
         help="Controller rate, Hz (a whole multiple of the loop rate; default 2×).")] = None,
     realtime: Annotated[bool, typer.Option(
@@ -127,8 +131,9 @@ def serve(
     from rtdst.lab.base import LabError
     from rtdst.lab.factory import lab_from_config, table_limits
     from rtdst.lab.network import ChannelMap, LabServer, ServeOptions
+    from rtdst.lab.network.channels import BaseInertia
 
-    cfg = _load(config, set_)
+    cfg = load(config, None if channels is None else {"test.network.channels": channels}, set_)
     building = _physical(cfg)
     base_dir = None if config is None else config.parent
     cpu, host, port, udp = sched.cpu, listen.host, listen.port, listen.udp
@@ -154,7 +159,8 @@ def serve(
     from rtdst.config import dumps_config
 
     server = LabServer(lambda: lab_from_config(cfg, building, base_dir, lab), channel_map,
-                       options, limits=table_limits(cfg), building=building.name, log=log,
+                       options, limits=table_limits(cfg), building=building.name,
+                       inertia=BaseInertia.of(building.masses, building.heights), log=log,
                        config_toml=dumps_config(cfg))
     try:
         bound_host, bound_port = server.bind()

@@ -361,11 +361,28 @@ _DAQ_DEFAULT = {"disp": ["floor_displacement", "table_displacement"],
 #: ``floor_*`` and ``storey_shear`` stand for one entry per floor, bottom-up
 CTRL_CHANNELS = {"table_displacement": "disp", "table_velocity": "vel",
                  "table_acceleration": "accel", "rocking_acceleration": "accel",
+                 "platform_rotation": "disp", "rocking_velocity": "vel",
                  "time": "time", "zero": None}
 DAQ_CHANNELS = {"floor_displacement": "disp", "table_displacement": "disp",
                 "table_velocity": "vel", "floor_acceleration": "accel",
-                "table_acceleration": "accel", "storey_shear": "force", "time": "time",
-                "ignore": None}
+                "table_acceleration": "accel", "storey_shear": "force", "base_shear": "force",
+                "base_moment": "force", "time": "time", "ignore": None}
+#: named layouts of ``[test.network]`` (``channels = "…"``, design §11.2): ctrl, daq. OpenSees'
+#: ``genericClient`` element on the platform node announces ctrl disp/vel/accel of its basic
+#: DOFs and one time, daq force of its basic DOFs: the platform's translation (``opensees``),
+#: and its rotation too (``opensees-rocking``)
+CHANNEL_PRESETS = {
+    "opensees": (
+        {"disp": ["table_displacement"], "vel": ["table_velocity"],
+         "accel": ["table_acceleration"], "force": [], "time": ["time"]},
+        {"disp": [], "vel": [], "accel": [], "force": ["base_shear"], "time": []}),
+    "opensees-rocking": (
+        {"disp": ["table_displacement", "platform_rotation"],
+         "vel": ["table_velocity", "rocking_velocity"],
+         "accel": ["table_acceleration", "rocking_acceleration"], "force": [], "time": ["time"]},
+        {"disp": [], "vel": [], "accel": [], "force": ["base_shear", "base_moment"],
+         "time": []}),
+}
 
 
 class SimAppVectors(_Section):
@@ -393,7 +410,8 @@ class NetworkLabConfig(_Section):
 
     ``url`` ``tcp://host:port`` or ``udp://host:port``; ``timeout_ms`` for each reply;
     ``data_size`` the minimum ``dataSize`` announced (OpenFresco's 256); ``ctrl`` what the
-    trial response carries, ``daq`` what the DAQ reply carries; ``units`` on the wire.
+    trial response carries, ``daq`` what the DAQ reply carries; ``units`` on the wire;
+    ``channels`` a named layout (:data:`CHANNEL_PRESETS`) in the place of ``ctrl`` and ``daq``.
     UDP: ``udp_hello`` the 1-byte hello before the ID message (OpenFresco's and OpenSees'
     clients send it), ``udp_datagram`` the largest datagram a message is split into
     (OpenSees' 9126); replies of any datagram size are gathered (design §11.1).
@@ -406,14 +424,33 @@ class NetworkLabConfig(_Section):
     ctrl: SimAppVectors = Field(default_factory=lambda: SimAppVectors(**_CTRL_DEFAULT))
     daq: SimAppVectors = Field(default_factory=lambda: SimAppVectors(**_DAQ_DEFAULT))
     units: WireUnits = Field(default_factory=WireUnits)
+    channels: str | None = None
     udp_hello: bool = True
     udp_datagram: Annotated[int, Field(ge=64, le=65507)] = 9126  # the ID (44 B) goes whole
 
+    def vectors(self) -> tuple[SimAppVectors, SimAppVectors]:
+        """``(ctrl, daq)``: the preset's when ``channels`` names one, else ``ctrl`` and
+        ``daq``."""
+        if self.channels is None:
+            return self.ctrl, self.daq
+        ctrl, daq = CHANNEL_PRESETS[self.channels]
+        return SimAppVectors(**ctrl), SimAppVectors(**daq)
+
     @model_validator(mode="after")
     def _channels_fit_their_vectors(self) -> NetworkLabConfig:
+        if self.channels is not None:
+            if self.channels not in CHANNEL_PRESETS:
+                raise ValueError(f"test.network.channels: unknown preset {self.channels!r} "
+                                 f"(known: {', '.join(CHANNEL_PRESETS)})")
+            given = [side for side, default in (("ctrl", _CTRL_DEFAULT), ("daq", _DAQ_DEFAULT))
+                     if getattr(self, side) != SimAppVectors(**default)]
+            if given:
+                raise ValueError(f"test.network.channels = {self.channels!r} gives ctrl and "
+                                 f"daq: leave test.network.{' and '.join(given)} out")
         problems = []
+        effective = dict(zip(("ctrl", "daq"), self.vectors(), strict=True))
         for side, table in (("ctrl", CTRL_CHANNELS), ("daq", DAQ_CHANNELS)):
-            vectors = getattr(self, side)
+            vectors = effective[side]
             for kind in ("disp", "vel", "accel", "force", "time"):
                 for i, name in enumerate(getattr(vectors, kind)):
                     if name not in table:
@@ -422,7 +459,7 @@ class NetworkLabConfig(_Section):
                     elif table[name] not in (None, kind):
                         problems.append(f"test.network.{side}.{kind}[{i}]: {name!r} belongs "
                                         f"in the {table[name]} vector, not {kind}")
-        if "table_acceleration" not in self.ctrl.accel:
+        if "table_acceleration" not in effective["ctrl"].accel:
             problems.append("test.network.ctrl.accel must carry 'table_acceleration' (the "
                             "table command)")
         if problems:

@@ -29,7 +29,7 @@ from rtdst.host.timing import timing_stats
 from rtdst.interrupts import interruptible
 from rtdst.lab.base import Lab, LabError, LabSetup, LimitExceeded, Measurement
 from rtdst.lab.network import channels
-from rtdst.lab.network.channels import ChannelMap
+from rtdst.lab.network.channels import N_SOURCES, ChannelMap
 from rtdst.lab.network.link import ClientLink, LinkLost, LinkReset
 from rtdst.lab.network.simapp import Action, Frame
 
@@ -55,7 +55,7 @@ class NetworkLab(Lab):
         self.map: ChannelMap | None = None
         self._meas: Measurement | None = None
         self._ext = np.zeros(0)
-        self._src = np.zeros(6)
+        self._src = np.zeros(N_SOURCES)
         self._rtt = np.zeros(0)
         self._n_rtt = 0
         self._late = 0
@@ -69,7 +69,7 @@ class NetworkLab(Lab):
     @property
     def applies_rocking(self) -> bool:
         """Whether the channel map sends the rocking acceleration (a lab that rocks itself)."""
-        return "rocking_acceleration" in self.config.ctrl.accel
+        return "rocking_acceleration" in self.config.vectors()[0].accel
 
     def set_rocking(self, acceleration: float) -> None:
         if not self.applies_rocking:
@@ -79,6 +79,7 @@ class NetworkLab(Lab):
     def _open(self, setup: LabSetup) -> None:
         try:
             self.map = ChannelMap.resolve(self.config, setup.n_floors)
+            self.map.require_floor_readings()
         except ValueError as exc:
             raise LabError(f"network lab: {exc} (building {setup.building})") from None
         sizes = self.map.sizes
@@ -240,7 +241,7 @@ class NetworkLab(Lab):
     @property
     def lab_time(self) -> float:
         """The lab's own clock from the daq ``time`` entry (NaN when not mapped)."""
-        return float(self._ext[-1]) if self.map is not None and self.map.ext_size else math.nan
+        return float(self._ext[self.map.time_slot]) if self.map is not None else math.nan
 
     @property
     def round_trips_us(self) -> np.ndarray:

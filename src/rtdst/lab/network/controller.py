@@ -35,6 +35,7 @@ from numba import njit
 from rtdst import status
 from rtdst.lab.base import limit_check
 from rtdst.lab.network import fastpath
+from rtdst.lab.network.channels import N_SOURCES
 from rtdst.lab.network.fastpath import (
     CLOCK_MONOTONIC,
     COMMAND,
@@ -95,12 +96,15 @@ class RecordBlock(NamedTuple):
 class VirtualSide(NamedTuple):
     """The virtual lab as the compiled loop steps it: its kernel arrays ``lab``, its
     ``limits`` and reference motion ``ref`` (:func:`~rtdst.lab.base.limit_check`), its storey
-    shears ``shear`` (a view)."""
+    shears ``shear`` (a view); the specimen's ``weights`` and rigid-body ``mass`` at the base
+    (:class:`~rtdst.lab.network.channels.BaseInertia`)."""
 
     lab: VirtualLabArrays
     limits: np.ndarray
     ref: np.ndarray
     shear: np.ndarray
+    weights: np.ndarray
+    mass: np.ndarray
 
 
 def parameters(period_ns: int, budget_ns: int, first_ns: int, spin_ns: int, nper: int,
@@ -186,13 +190,24 @@ def phase_to_updates(ist: np.ndarray, ctl: np.ndarray) -> bool:
 
 
 @njit(cache=True, nogil=True)
-def take_readings(ext: np.ndarray, buffer: np.ndarray, shear: np.ndarray, t: float) -> None:
-    """``ext = [measurement buffer, storey shears (if any), t]``."""
-    for i in range(buffer.size):
+def take_readings(ext: np.ndarray, buffer: np.ndarray, shear: np.ndarray, weights: np.ndarray,
+                  mass: np.ndarray, command: float, rocking: float, t: float) -> None:
+    """``ext = [measurement buffer, storey shears (if any), t, base shear, base moment]``:
+    the base shear and moment ``weights @ a_floor`` less the rigid-body inertia ``mass @
+    [command, rocking]`` of the commanded base motion (design §11.13)."""
+    nb = buffer.size
+    for i in range(nb):
         ext[i] = buffer[i]
     for i in range(shear.size):
-        ext[buffer.size + i] = shear[i]
-    ext[ext.size - 1] = t
+        ext[nb + i] = shear[i]
+    n = weights.shape[1]
+    k = ext.size - 3
+    ext[k] = t
+    for r in range(2):
+        f = -mass[r, 0] * command - mass[r, 1] * rocking
+        for i in range(n):
+            f += weights[r, i] * buffer[i]
+        ext[k + 1 + r] = f
 
 
 @njit(cache=True, nogil=True)
@@ -264,7 +279,7 @@ def control_virtual(nb: int, wire: Wire, box: Inbox, state: SessionState,
             return LAB_FAILED
         fst[COMMAND] = c
         t = ist[TICK] * dt
-        take_readings(ext, lab.meas, side.shear, t)
+        take_readings(ext, lab.meas, side.shear, side.weights, side.mass, c, src[3], t)
         ist[TICK] += 1
         if record_row(record.block, record.pos, record.spare, t, fst[TARGET], c, phase, ext):
             return BLOCK_FULL
@@ -276,13 +291,14 @@ def warmup() -> None:
     ctl = parameters(1, 1, 1, 0, 1, False)
     controller_tick(ist, np.zeros(4), ctl, 0)
     phase_to_updates(ist, ctl)
-    take_readings(np.zeros(3), np.zeros(1), np.zeros(1), 0.0)
+    take_readings(np.zeros(5), np.zeros(1), np.zeros(1), np.zeros((2, 1)), np.zeros((2, 2)),
+                  0.0, 0.0, 0.0)
     record_row(np.zeros((2, 5)), np.zeros(2, np.int64), np.zeros(1), 0.0, 0.0, 0.0, 0,
                np.zeros(1))
 
 
 def warmup_virtual(lab: VirtualLabArrays, limits: np.ndarray, shear: np.ndarray,
-                   n_ext: int) -> None:
+                   n_ext: int, weights: np.ndarray) -> None:
     """Compile :func:`control_virtual` for ``lab``'s arrays (a lab allocated for the
     purpose, not the one a session uses): a clock with no update returns at the first tick."""
     import socket
@@ -297,9 +313,10 @@ def warmup_virtual(lab: VirtualLabArrays, limits: np.ndarray, shear: np.ndarray,
         code = np.zeros(1, np.int64)
         control_virtual(nb, path.wire, Inbox(buf.view(np.float64), buf),
                         SessionState(ist, np.zeros(4), np.zeros(fastpath.MAX_GAPS)),
-                        ChannelArrays(np.zeros(6), code, np.ones(1), np.zeros(2),
+                        ChannelArrays(np.zeros(N_SOURCES), code, np.ones(1), np.zeros(2),
                                       np.zeros(n_ext), code, np.ones(1)),
-                        ctl, VirtualSide(lab, limits, np.zeros(5), shear),
+                        ctl, VirtualSide(lab, limits, np.zeros(5), shear, weights,
+                                         np.zeros((2, 2))),
                         RecordBlock(np.zeros((2, n_ext + 3)), np.zeros(2, np.int64),
                                     np.zeros(1)))
     finally:

@@ -36,7 +36,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, typeof
 
-from rtdst.lab.network.channels import fill_daq, read_ctrl
+from rtdst.lab.network.channels import N_SOURCES, fill_daq, read_ctrl
 
 #: the compiled path can run here
 AVAILABLE = sys.platform == "linux" and struct.calcsize("P") == 8
@@ -445,7 +445,7 @@ def warmup() -> None:
             a.send(np.array([3.0, 0.0]).tobytes())
             serve_until(0, nb, path.wire, Inbox(buf.view(np.float64), buf),
                         SessionState(ist, np.zeros(4), np.zeros(MAX_GAPS)),
-                        ChannelArrays(np.zeros(6), code, np.ones(1), np.zeros(2),
+                        ChannelArrays(np.zeros(N_SOURCES), code, np.ones(1), np.zeros(2),
                                       np.zeros(3), code, np.ones(1)))
             rearm_ticks(path.fds, 0, 1, path.ts)  # no timer here: compiled, nothing armed
         arrival_from_stamp(0, 0, 0, 0)

@@ -61,7 +61,7 @@ from rtdst.interrupts import (
 )
 from rtdst.lab.base import Lab, LabError, LabSetup, LimitExceeded, TableLimits
 from rtdst.lab.network import channels, controller, fastpath
-from rtdst.lab.network.channels import ChannelMap
+from rtdst.lab.network.channels import N_SOURCES, BaseInertia, ChannelMap
 from rtdst.lab.network.controller import (
     CORRECTOR,
     RAMP,
@@ -294,6 +294,10 @@ class SessionSummary:
     record: Path | None = None
 
 
+#: the matrix gets answered with the specimen's own (``LabServer.matrices``' index)
+_MATRIX = {Action.GET_INITIAL_STIFF: 0, Action.GET_TANGENT_STIFF: 0, Action.GET_MASS: 1}
+
+
 def _wrong_size(n: int, nb: int) -> ProtocolError:
     """A datagram of ``n`` bytes where a message has ``nb``."""
     return ProtocolError(f"{'short' if n < nb else 'oversized'} message: {n} bytes, expected "
@@ -312,15 +316,20 @@ class LabServer:
     """Serve ``make_lab()`` over SimApp for the physical building ``building`` (``n_floors``).
 
     ``channel_map`` the sizes every client must announce (the ``[test.network]`` map resolved
-    for the building); ``limits`` the table's; ``log`` receives one line per event.
+    for the building); ``limits`` the table's; ``inertia`` the building at the platform (base
+    shear and moment, the stiffness and mass replies; default: none known, zeros); ``log``
+    receives one line per event.
     """
 
     def __init__(self, make_lab: Callable[[], Lab], channel_map: ChannelMap,
                  options: ServeOptions, *, limits: TableLimits | None = None,
-                 building: str = "S1", log: Callable[[str], None] = print,
-                 config_toml: str = "") -> None:
+                 building: str = "S1", inertia: BaseInertia | None = None,
+                 log: Callable[[str], None] = print, config_toml: str = "") -> None:
         self.make_lab = make_lab
         self.map = channel_map
+        self.inertia = inertia or BaseInertia.none(channel_map.n_floors)
+        # the replies to the matrix gets (design §11.13): stiffness, mass
+        self.matrices = channel_map.wire_matrices(self.inertia)
         self.opt = options
         self.limits = limits or TableLimits()
         self.building = building
@@ -377,7 +386,8 @@ class LabServer:
                 lab.open(self.lab_setup())
                 try:
                     arrays, limits, _, shear = lab.controller_args
-                    controller.warmup_virtual(arrays, limits, shear, self.map.ext_size)
+                    controller.warmup_virtual(arrays, limits, shear, self.map.ext_size,
+                                              self.inertia.weights)
                 finally:
                     lab.close()
 
@@ -537,7 +547,7 @@ class _Session:
         self.udp = conn is None
         n = self.map.n_floors
         self.ext = np.zeros(self.map.ext_size)
-        self.src = np.zeros(6)
+        self.src = np.zeros(N_SOURCES)
         self.rec = _Record(7 + 3 * n)  # time, target, command, phase, readings
         # the session's state, shared with the compiled message path (fastpath's slots)
         self.ist = np.zeros(fastpath.N_STATE, np.int64)
@@ -548,6 +558,10 @@ class _Session:
         self._compiled: CompiledPath | None = None
         self._controlled = False  # the whole controller loop compiled (design §11.9)
         self._shear = hasattr(type(lab), "storey_shear")
+        self._trial = False  # a trial not yet stepped to (lockstep, step_at_commit)
+        # step_at_commit: the readings of the last two steps, and extrapolated to the next
+        self._last = np.zeros(self.map.ext_size)
+        self._ahead = np.zeros(self.map.ext_size)
         self._no_shear = np.zeros(0)
 
     # ---------------------------------------------------------------- transport
@@ -800,6 +814,8 @@ class _Session:
             return True
         if action in REPLIES:
             self._reply(action)
+        elif action == Action.COMMIT_STATE:
+            self._commit()
         elif action in (Action.DIE, Action.SHUTDOWN):
             raise _SessionEnd(f"client ended the session ({Action(action).name})", clean=True)
         return False
@@ -808,8 +824,13 @@ class _Session:
         tx = self.tx
         keep = (self.sizes.daq_slices()[SINGLE_GET[Action(action)]] if action in SINGLE_GET
                 else slice(0, tx.values.size if action == Action.GET_DAQ_RESPONSE else 0))
-        fill_reply(tx.values, self.ext, self.map.daq_dest, self.map.daq_factor, keep.start,
-                   keep.stop)  # stiffness, damping, mass: none to offer (zeros)
+        readings = self._ahead if self.map.step_at_commit else self.ext
+        fill_reply(tx.values, readings, self.map.daq_dest, self.map.daq_factor, keep.start,
+                   keep.stop)  # a matrix get: zeros, but the specimen's own (design §11.13)
+        matrix = _MATRIX.get(action)
+        if matrix is not None:
+            values = self.srv.matrices[matrix]
+            tx.values[:values.size] = values
         if self.udp:
             self._send_udp(tx.view)
         else:
@@ -817,10 +838,21 @@ class _Session:
         self.ist[T_DEAD] = time.perf_counter_ns()  # the client cannot answer before this
 
     def _update(self, a: float, now: int) -> None:
-        """Update ``a`` received at ``now`` (:meth:`_arrival`)."""
+        """Update ``a`` received at ``now`` (:meth:`_arrival`); in lockstep the table steps to
+        it, or at the commit that follows (:attr:`ChannelMap.step_at_commit`)."""
         record_update(self.ist, self.fst, self.gaps, a, now, self.opt.realtime)
         if not self.opt.realtime:
-            self._step(a, CORRECTOR)
+            if self.map.step_at_commit:
+                self._trial = True
+            else:
+                self._step(a, CORRECTOR)
+
+    def _commit(self) -> None:
+        """``commitState`` in lockstep with genericClient's layout: the table steps to the
+        last trial (once, however many trials came since the last commit)."""
+        if self._trial and not self.opt.realtime and self.map.step_at_commit:
+            self._trial = False
+            self._step(float(self.fst[TARGET]), CORRECTOR)
 
     # ---------------------------------------------------------------- table
     def _step(self, command: float, phase: int) -> None:
@@ -833,10 +865,16 @@ class _Session:
             lab.command(self.tick, command)
         self.fst[COMMAND] = command
         t = self._lab_time()
+        inertia = self.srv.inertia
         take_readings(self.ext, lab.measure().buffer,
-                      lab.storey_shear if self._shear else self._no_shear, t)
+                      lab.storey_shear if self._shear else self._no_shear, inertia.weights,
+                      inertia.mass, command, self.src[3], t)
         self.ist[TICK] += 1
         self.rec.add(t, self.fst[TARGET], command, phase, self.ext)
+        if self.map.step_at_commit:  # the trial's step is not run before its commit: the
+            np.multiply(self.ext, 2.0, out=self._ahead)  # readings for its gets extrapolated
+            self._ahead -= self._last  # from the last two steps (design §11.13)
+            self._last[:] = self.ext
 
     def _lab_time(self) -> float:
         return self.tick * self.opt.tick_dt
@@ -945,7 +983,8 @@ class _Session:
         control_virtual`); what it hands back is done here as the Python loop does it."""
         rec, nb = self.rec, self.sizes.nbytes
         lab: VirtualLab = self.lab
-        side = VirtualSide(*lab.controller_args)
+        side = VirtualSide(*lab.controller_args, self.srv.inertia.weights,
+                           self.srv.inertia.mass)
         ref = side.ref
         args = (nb, self._compiled.wire, self._box, self._state, self._chan, ctl, side)
         kernel = fastpath.entry(control_virtual, *args,
