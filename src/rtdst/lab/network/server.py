@@ -558,6 +558,7 @@ class _Session:
         self._compiled: CompiledPath | None = None
         self._controlled = False  # the whole controller loop compiled (design §11.9)
         self._shear = hasattr(type(lab), "storey_shear")
+        self._at_commit = self.map.step_at_commit and not self.opt.realtime
         self._trial = False  # a trial not yet stepped to (lockstep, step_at_commit)
         # step_at_commit: the readings of the last two steps, and extrapolated to the next
         self._last = np.zeros(self.map.ext_size)
@@ -824,7 +825,7 @@ class _Session:
         tx = self.tx
         keep = (self.sizes.daq_slices()[SINGLE_GET[Action(action)]] if action in SINGLE_GET
                 else slice(0, tx.values.size if action == Action.GET_DAQ_RESPONSE else 0))
-        readings = self._ahead if self.map.step_at_commit else self.ext
+        readings = self._ahead if self._at_commit else self.ext
         fill_reply(tx.values, readings, self.map.daq_dest, self.map.daq_factor, keep.start,
                    keep.stop)  # a matrix get: zeros, but the specimen's own (design §11.13)
         matrix = _MATRIX.get(action)
@@ -842,7 +843,7 @@ class _Session:
         it, or at the commit that follows (:attr:`ChannelMap.step_at_commit`)."""
         record_update(self.ist, self.fst, self.gaps, a, now, self.opt.realtime)
         if not self.opt.realtime:
-            if self.map.step_at_commit:
+            if self._at_commit:
                 self._trial = True
             else:
                 self._step(a, CORRECTOR)
@@ -850,7 +851,7 @@ class _Session:
     def _commit(self) -> None:
         """``commitState`` in lockstep with genericClient's layout: the table steps to the
         last trial (once, however many trials came since the last commit)."""
-        if self._trial and not self.opt.realtime and self.map.step_at_commit:
+        if self._trial and self._at_commit:
             self._trial = False
             self._step(float(self.fst[TARGET]), CORRECTOR)
 
@@ -871,9 +872,9 @@ class _Session:
                       inertia.mass, command, self.src[3], t)
         self.ist[TICK] += 1
         self.rec.add(t, self.fst[TARGET], command, phase, self.ext)
-        if self.map.step_at_commit:  # the trial's step is not run before its commit: the
-            np.multiply(self.ext, 2.0, out=self._ahead)  # readings for its gets extrapolated
-            self._ahead -= self._last  # from the last two steps (design §11.13)
+        if self._at_commit:  # the trial's step is not run before its commit: the readings
+            np.multiply(self.ext, 2.0, out=self._ahead)  # for its gets extrapolated from the
+            self._ahead -= self._last  # last two steps (design §11.13)
             self._last[:] = self.ext
 
     def _lab_time(self) -> float:
