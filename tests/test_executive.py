@@ -141,6 +141,31 @@ def test_overrun_policy_stops_and_counts() -> None:
     assert tolerant.lateness_us[6] > 10_000 and np.median(tolerant.lateness_us[10:]) < 1000
 
 
+def test_the_clock_starts_as_step_0_is_released(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A wake-up 30 ms late before the first step (a loaded host) shifts the schedule: with
+    no overrun allowed the run completes, and the later steps keep to the shifted clock."""
+    from rtdst.realtime import executive
+
+    real_wait = executive._wait_until
+    calls = [0]
+
+    def late_first(deadline_ns: int, spin_ns: int) -> int:
+        calls[0] += 1
+        now = real_wait(deadline_ns, spin_ns)
+        if calls[0] == 1:
+            time.sleep(0.030)  # three periods at 100 Hz
+            return time.perf_counter_ns()
+        return now
+
+    monkeypatch.setattr(executive, "_wait_until", late_first)
+    starts: list[int] = []
+    out = run_realtime(lambda k: starts.append(time.perf_counter_ns()), 20, 100.0)
+    assert out.completed and out.overruns == 0 and out.lateness_us[0] == 0.0
+    # steps 1… keep 10 ms from step 0 (not from the planned start, 30 ms before it)
+    gaps = np.diff(np.array(starts)) * 1e-6
+    assert np.median(gaps) == pytest.approx(10.0, abs=2.0)
+
+
 def test_as_fast_as_possible_keeps_the_bookkeeping() -> None:
     def step(k: int) -> None:
         if k == 2:

@@ -2,7 +2,8 @@
 
 :func:`run_realtime` calls ``step_fn(k)`` for ``k = 0 … n_steps−1`` at ``rate_hz``, each step
 released at its absolute deadline ``t0 + k/rate`` (``time.perf_counter_ns``; sleep until
-shortly before, then spin) so that late steps never shift the later ones — no drift. Per step
+shortly before, then spin) so that late steps never shift the later ones — no drift. ``t0``
+is the moment step 0 is released: nothing has been exchanged on the clock before it. Per step
 it records the compute time and the *lateness* (start − deadline) into preallocated arrays.
 
 A step **overruns** when it finishes more than ``threshold_periods`` periods after its
@@ -200,6 +201,8 @@ class _Loop:
 
     done: int = 0
     overruns: int = 0
+    #: the clock's start (ns): step 0's release in real time
+    t0: int = 0
     reason: str = "completed"
     cause: str = "completed"
     error: BaseException | None = None
@@ -227,12 +230,16 @@ def _run_steps(step_fn: Callable[[int], object], n_steps: int, period_ns: float,
     perf = time.perf_counter_ns
     limit_ns = policy.threshold_periods * period_ns
     stop = interrupts.STOP  # the stop signals' record, read before every step
-    loop = _Loop()
+    loop = _Loop(t0=t0)
     try:
         for k in range(n_steps):
             if realtime:
                 deadline = t0 + int(k * period_ns)
                 start = _wait_until(deadline, spin_ns)
+                if k == 0:
+                    # the clock starts as step 0 is released: a late wake-up before the first
+                    # step (a loaded host) shifts the schedule, it is no overrun (design §11.2)
+                    t0 = deadline = loop.t0 = start
                 lateness = start - deadline
             else:
                 start = perf()
@@ -338,7 +345,7 @@ def run_realtime(step_fn: Callable[[int], object], n_steps: int, rate_hz: float,
         t0 = time.perf_counter_ns() + int(LEAD_PERIODS * period_ns)
         loop = _run_steps(step_fn, n_steps, period_ns, realtime, policy, spin_ns, t0,
                           compute, late, beat, dog)
-        elapsed = (time.perf_counter_ns() - t0) * 1e-9
+        elapsed = (time.perf_counter_ns() - loop.t0) * 1e-9
         if loop.aborted and ramp is not None:
             ramp_cmds, ramp_note = _stop_table(ramp, loop.done, rate_hz, realtime, spin_ns,
                                                beat)
