@@ -215,13 +215,58 @@ def resolve_soil_files(cfg: SystemConfig, base_dir: Path | None) -> SystemConfig
     return cfg.model_copy(update={"soil": new_soil})
 
 
+def _updating_problems(cfg: SystemConfig) -> Problems:
+    """``[model_updating]`` fits the buildings: the parameters the physical building has, a
+    twin map onto existing storeys; the specimen's post-yield ratio stays a ratio."""
+    problems: Problems = []
+    physical = next((b for b in cfg.buildings if b.role == "physical"), None)
+    for b in cfg.buildings:
+        alpha = b.hardening_ratio * cfg.test.virtual_lab.specimen_hardening_scale
+        if b.role == "physical" and alpha > 1.0:
+            problems.append(("test.virtual_lab.specimen_hardening_scale",
+                             f"makes {b.name!r}'s post-yield ratio {alpha:g}, above 1"))
+    mu = cfg.model_updating
+    if not mu.enabled:
+        return problems
+    if physical is None:
+        return [*problems, ("model_updating.enabled", "needs a building with role = "
+                            "'physical' whose measurements update the model")]
+    n1 = len(physical.floor_masses)
+    missing = [p for p in ("yield_force", "hardening_ratio") if p in mu.parameters]
+    if physical.yield_force is None and missing:
+        problems.append(("model_updating.parameters", f"{physical.name!r} has no "
+                         f"{' or '.join(missing)} (it is elastic: no yield_force); "
+                         f"estimate {['stiffness']}"))
+    numerical = {b.name: b for b in cfg.buildings if b.role == "numerical"}
+    for name, storeys in mu.twin.items():
+        where = f"model_updating.twin.{name}"
+        if name not in numerical:
+            problems.append((where, f"{name!r} is not a numerical building (numerical: "
+                             f"{', '.join(numerical) or 'none'})"))
+            continue
+        n2 = len(numerical[name].floor_masses)
+        if len(storeys) != n2:
+            problems.append((where, f"gives {len(storeys)} storeys but {name!r} has {n2}; "
+                             "one physical storey (1-based) per storey, bottom-up"))
+        bad = [s for s in storeys if s > n1]
+        if bad:
+            problems.append((where, f"storeys {bad} do not exist in {physical.name!r} "
+                             f"({n1} storeys)"))
+    for name, b in numerical.items():
+        if name not in mu.twin and len(b.floor_masses) != n1:
+            problems.append(("model_updating.twin", f"{name!r} has {len(b.floor_masses)} "
+                             f"storeys, {physical.name!r} {n1}: give model_updating.twin."
+                             f"{name}, the physical storey each of its storeys follows"))
+    return problems
+
+
 def system_problems(cfg: SystemConfig, base_dir: Path | None = None) -> Problems:
     """Cross-field checks of a system; every problem found, as ``(field, reason)``."""
     from rtdst.config.plausible import plausibility_problems
 
     return [*_layer_problems(cfg), *_platform_problems(cfg), *_building_problems(cfg),
             *_soil_file_problems(cfg), *_record_problems(cfg, base_dir),
-            *plausibility_problems(cfg)]
+            *_updating_problems(cfg), *plausibility_problems(cfg)]
 
 
 def validate(data: dict[str, Any], source: str = "configuration",

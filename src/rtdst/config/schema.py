@@ -329,7 +329,8 @@ class VirtualLabConfig(_Section):
     """The emulated laboratory (design §2.7): table dynamics, delay, CSI, sensors, specimen.
 
     The specimen is the physical building of the configuration; its ``specimen_*`` factors
-    let the emulated building differ from the numerical model of it.
+    (initial storey stiffness, yield force, mass, post-yield ratio ``α``; every storey) let
+    the emulated building differ from the numerical model of it: a known truth.
     """
 
     delay: Annotated[float, Field(ge=0.0, le=0.2)] = 0.010
@@ -349,6 +350,7 @@ class VirtualLabConfig(_Section):
     specimen_stiffness_scale: Scale = 1.0
     specimen_yield_scale: Scale = 1.0
     specimen_mass_scale: Scale = 1.0
+    specimen_hardening_scale: Scale = 1.0
     specimen_damping_ratio: Ratio | None = None
 
 
@@ -577,6 +579,53 @@ class RealTimeTest(_Section):
     network: NetworkLabConfig = Field(default_factory=NetworkLabConfig)
 
 
+UpdatedParameter = Literal["stiffness", "yield_force", "hardening_ratio"]
+
+
+class ModelUpdating(_Section):
+    """On-line model updating (design §14): a constrained unscented Kalman filter on the
+    physical building's measured floor accelerations (the table's as input) estimates its
+    ``parameters`` — initial storey stiffness and yield force per storey, the post-yield
+    ratio ``α`` of the building — and every ``interval`` s each numerical building follows:
+    per storey, its parameter = its nominal × (the estimate / the physical nominal), the
+    factor within ``bounds``. ``twin`` maps a numerical building to the physical storey
+    (1-based) each of its storeys follows (default: storey i ↔ i). Noises: the sensors'
+    ``measurement_noise`` (m/s² RMS; default the virtual lab's ``noise_rms`` and ``lsb``),
+    the model's ``state_noise`` (m/s² RMS on the floors), the parameters' random walk
+    ``parameter_noise`` (log-parameter per √s) from the prior ``initial_std`` (log);
+    ``smoothness`` the exponent of the filter's smoothed bilinear spring; ``spread`` the
+    sigma points' α (Merwe, β = 2, κ = 0).
+    """
+
+    enabled: bool = False
+    estimator: Literal["ukf"] = "ukf"
+    parameters: list[UpdatedParameter] = Field(
+        default_factory=lambda: ["stiffness", "yield_force", "hardening_ratio"], min_length=1)
+    interval: Annotated[float, Field(gt=0.0, le=1e4)] = 0.25  # s
+    start: Annotated[float, Field(ge=0.0, le=1e5)] = 1.0  # s before S2 first follows
+    bounds: tuple[Scale, Scale] = (0.5, 2.0)
+    twin: dict[str, list[Annotated[int, Field(ge=1)]]] = Field(default_factory=dict)
+    measurement_noise: Annotated[float, Field(gt=0.0, le=1e3)] | None = None  # m/s²
+    state_noise: Annotated[float, Field(ge=0.0, le=1e3)] = 0.05  # m/s²
+    parameter_noise: Annotated[float, Field(ge=0.0, le=10.0)] = 1e-3  # 1/√s
+    initial_std: Annotated[float, Field(gt=0.0, le=2.0)] = 0.2
+    smoothness: Annotated[float, Field(ge=1.0, le=100.0)] = 12.0
+    spread: Annotated[float, Field(gt=0.0, le=1.0)] = 1.0
+
+    @field_validator("parameters")
+    @classmethod
+    def _once_each(cls, value: list[str]) -> list[str]:
+        if len(set(value)) != len(value):
+            raise ValueError(f"name each parameter once, got {value}")
+        return value
+
+    @model_validator(mode="after")
+    def _bounds_ordered(self) -> ModelUpdating:
+        if not self.bounds[0] <= 1.0 <= self.bounds[1]:
+            raise ValueError(f"bounds {list(self.bounds)} must hold 1 (low <= 1 <= high)")
+        return self
+
+
 class SystemConfig(_Section):
     """The whole system: one TOML file.
 
@@ -591,3 +640,4 @@ class SystemConfig(_Section):
     ground_motion: GroundMotion = Field(default_factory=GroundMotion)
     analysis: Analysis = Field(default_factory=Analysis)
     test: RealTimeTest = Field(default_factory=RealTimeTest)
+    model_updating: ModelUpdating = Field(default_factory=ModelUpdating)

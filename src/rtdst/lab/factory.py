@@ -21,7 +21,7 @@ def specimen_for(cfg: SystemConfig, building: ShearBuilding) -> Specimen:
         building.masses * v.specimen_mass_scale,
         building.k1 * v.specimen_stiffness_scale,
         building.fy * v.specimen_yield_scale,
-        building.alpha,
+        building.alpha * v.specimen_hardening_scale,
         building.damping_ratio if v.specimen_damping_ratio is None else v.specimen_damping_ratio,
         heights=building.heights,
     )
