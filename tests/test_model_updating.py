@@ -3,6 +3,7 @@ estimates on a simulated specimen of known parameters, and the loop with updatin
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from rtdst.config import ConfigError, paper_config, with_overrides
@@ -51,3 +52,139 @@ def test_a_fitting_twin_map_and_the_specimen_ratios_are_taken():
 
     s1 = build_building(cfg.buildings[0])
     assert specimen_for(cfg, s1).alpha == pytest.approx(2.0 * s1.alpha, rel=1e-15)
+
+
+DT = 1.0 / 1024.0
+TRUE = (1.15, 0.80, 2.0)  # the specimen's stiffness, yield force, post-yield ratio factors
+
+
+@pytest.fixture(scope="module")
+def s1():
+    from rtdst.substructures.building import build_building
+
+    return build_building(paper_config().buildings[0])
+
+
+def _filter(s1, **settings):
+    from rtdst.config.schema import ModelUpdating
+    from rtdst.realtime.updating import make_ukf
+
+    return make_ukf(s1.masses, s1.damping_matrix, s1.k1, s1.fy, s1.alpha, DT,
+                    ModelUpdating(**settings), 0.01)
+
+
+def _specimen_run(s1, table: np.ndarray, factors=TRUE, seed: int = 3):
+    """The virtual lab's specimen (exact bilinear, its own Newmark–Newton: not the filter's
+    model) at ``factors`` of S1, every table effect off but the sensors' noise (0.01 m/s²
+    RMS, 16-bit): the measured floor and table accelerations of ``table``."""
+    from rtdst.lab.base import LabSetup, TableLimits
+    from rtdst.lab.virtual import Specimen, TableModel, VirtualLab
+    from rtdst.units import G
+
+    rk, ry, ra = factors
+    sp = Specimen.shear(s1.masses, s1.k1 * rk, s1.fy * ry, s1.alpha * ra, s1.damping_ratio,
+                        heights=s1.heights)
+    lab = VirtualLab(sp, TableModel.ideal().with_(noise_rms=0.01, lsb=4 * G / 2**16,
+                                                  seed=seed))
+    lab.open(LabSetup(DT, s1.n, table.size, TableLimits(100.0, 100.0, 100.0)))
+    floors, achieved = np.zeros((table.size, s1.n)), np.zeros(table.size)
+    for k, a in enumerate(table):
+        lab.command(k, float(a))
+        m = lab.measure()
+        floors[k], achieved[k] = m.floor_acceleration, m.table_acceleration
+    return floors, achieved
+
+
+def _table(record: str, pga_g: float, duration: float) -> np.ndarray:
+    from rtdst.motion.processing import resample, scale_to_pga, trimmed
+    from rtdst.motion.records import load_record
+
+    return resample(trimmed(scale_to_pga(load_record(record), pga_g), duration),
+                    DT).acceleration
+
+
+def test_the_compiled_ukf_equals_filterpys_step_by_step(s1):
+    """filterpy's UnscentedKalmanFilter with MerweScaledSigmaPoints (α = 1, β = 2, κ = 0),
+    on the same process and measurement functions (the compiled ones) and the same data — a
+    specimen's 0.3 s, storey 1 yielding from 0.14 s — gives the same mean and covariance at
+    every step to 1e-9 of each state's scale (its standard deviation + its size; found
+    3e-10). At a storey's first yield the information on its yield force is a difference of
+    nearly equal numbers: rounding differences grow there (to 3e-7 by 0.4 s, storey 4)."""
+    from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+    from rtdst.realtime.updating import measurement, process, ukf_step
+
+    t = np.arange(int(0.3 / DT)) * DT
+    floors, table = _specimen_run(s1, 6.0 * np.sin(2 * np.pi * 2.4 * t))
+    a = _filter(s1)
+    nx = a.x.size
+    points = MerweScaledSigmaPoints(nx, alpha=1.0, beta=2.0, kappa=0.0)
+
+    def fx(x, dt, a0, a1):
+        out = np.empty_like(x)
+        process(a, x, a0, a1, out)
+        return out
+
+    def hx(x):
+        out = np.empty(s1.n)
+        measurement(a, x, out)
+        return out
+
+    ref = UnscentedKalmanFilter(nx, s1.n, DT, hx, fx, points)
+    ref.x, ref.P = a.x.copy(), a.p.copy()
+    ref.Q, ref.R = np.diag(a.qdiag), np.diag(a.rdiag)
+    plastic = False
+    worst_x = worst_p = 0.0
+    for k in range(t.size):
+        if k == 0:
+            ref.sigmas_f = points.sigma_points(ref.x, ref.P)
+        else:
+            ref.predict(a0=table[k - 1], a1=table[k])
+        ref.update(floors[k])
+        assert ukf_step(a, floors[k], table[k], k == 0) == 0
+        scale = np.sqrt(np.diag(ref.P)) + np.abs(ref.x)
+        worst_x = max(worst_x, float(np.max(np.abs(a.x - ref.x) / scale)))
+        worst_p = max(worst_p, float(np.max(np.abs(a.p - ref.P) / np.outer(scale, scale))))
+        plastic = plastic or abs(a.x[2 * s1.n] * a.zscale[0]) >= 0.999 * s1.fy[0] * TRUE[1]
+    assert worst_x <= 1e-9 and worst_p <= 1e-9
+    assert plastic  # the comparison went through the yield branch
+
+
+def test_the_estimates_converge_on_a_specimen_of_known_parameters(s1):
+    """El Centro 0.2 g, 8 s, on a specimen at stiffness ×1.15, yield force ×0.80, post-yield
+    ratio ×2 (all storeys) with 0.01 m/s² sensor noise: every storey's stiffness, the yield
+    force of the storey that yields (storey 1) and α end within 5 % of truth (found within
+    0.2 %, 0.1 %, 1 %); the storeys that stay elastic keep a yield force at or above their
+    truth (they only bound it)."""
+    from rtdst.realtime.updating import estimates, ukf_step
+
+    table = _table("elcentro", 0.2, 8.0)
+    floors, achieved = _specimen_run(s1, table)
+    a = _filter(s1)
+    for k in range(table.size):
+        assert ukf_step(a, floors[k], achieved[k], k == 0) == 0
+    values, variances = np.zeros(9), np.zeros(9)
+    estimates(a, values, variances)
+    k1, fy, alpha = values[:4], values[4:8], values[8]
+    np.testing.assert_allclose(k1, s1.k1 * TRUE[0], rtol=0.05)
+    assert fy[0] == pytest.approx(s1.fy[0] * TRUE[1], rel=0.05)
+    assert alpha == pytest.approx(s1.alpha * TRUE[2], rel=0.05)
+    assert np.all(fy[1:] >= 0.99 * s1.fy[1:] * TRUE[1])
+    assert np.all(variances[:4] < 1e-4)  # stiffness known to 1 % (std of its logarithm)
+
+
+def test_no_drift_while_the_specimen_stays_elastic(s1):
+    """El Centro 0.07 g (elastic), 8 s: the stiffness within 5 % of truth and the yield
+    forces and α, unobserved, where they started (nominal) within 1 %."""
+    from rtdst.realtime.updating import estimates, ukf_step
+
+    table = _table("elcentro", 0.07, 8.0)
+    floors, achieved = _specimen_run(s1, table)
+    a = _filter(s1)
+    for k in range(table.size):
+        assert ukf_step(a, floors[k], achieved[k], k == 0) == 0
+    values, variances = np.zeros(9), np.zeros(9)
+    estimates(a, values, variances)
+    np.testing.assert_allclose(values[:4], s1.k1 * TRUE[0], rtol=0.05)
+    np.testing.assert_allclose(values[4:8], s1.fy, rtol=0.01)
+    assert values[8] == pytest.approx(s1.alpha, rel=0.01)

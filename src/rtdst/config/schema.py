@@ -593,8 +593,7 @@ class ModelUpdating(_Section):
     ``measurement_noise`` (m/s² RMS; default the virtual lab's ``noise_rms`` and ``lsb``),
     the model's ``state_noise`` (m/s² RMS on the floors), the parameters' random walk
     ``parameter_noise`` (log-parameter per √s) from the prior ``initial_std`` (log);
-    ``smoothness`` the exponent of the filter's smoothed bilinear spring; ``spread`` the
-    sigma points' α (Merwe, β = 2, κ = 0).
+    ``spread`` the sigma points' α (Merwe, β = 2, κ = 0).
     """
 
     enabled: bool = False
@@ -609,7 +608,6 @@ class ModelUpdating(_Section):
     state_noise: Annotated[float, Field(ge=0.0, le=1e3)] = 0.05  # m/s²
     parameter_noise: Annotated[float, Field(ge=0.0, le=10.0)] = 1e-3  # 1/√s
     initial_std: Annotated[float, Field(gt=0.0, le=2.0)] = 0.2
-    smoothness: Annotated[float, Field(ge=1.0, le=100.0)] = 12.0
     spread: Annotated[float, Field(gt=0.0, le=1.0)] = 1.0
 
     @field_validator("parameters")
