@@ -188,3 +188,90 @@ def test_no_drift_while_the_specimen_stays_elastic(s1):
     np.testing.assert_allclose(values[:4], s1.k1 * TRUE[0], rtol=0.05)
     np.testing.assert_allclose(values[4:8], s1.fy, rtol=0.01)
     assert values[8] == pytest.approx(s1.alpha, rel=0.01)
+
+
+@pytest.fixture(scope="module")
+def loop_runs():
+    """A short test of the paper's system on a coarse 2-D soil, El Centro 0.2 g, 4 s, the
+    specimen at the benchmark's factors: updating absent (today's), present but off (every
+    other setting changed), and on."""
+    from rtdst.workflow import build, run_test
+
+    cfg = with_overrides(paper_config(), {
+        "soil.dimension": 2, "soil.element_size": 2.0, "ground_motion.record": "elcentro",
+        "ground_motion.pga_g": 0.2, "ground_motion.duration": 4.0,
+        "test.virtual_lab.specimen_stiffness_scale": TRUE[0],
+        "test.virtual_lab.specimen_yield_scale": TRUE[1],
+        "test.virtual_lab.specimen_hardening_scale": TRUE[2]})
+    off = with_overrides(cfg, {"model_updating.interval": 0.5, "model_updating.spread": 0.5,
+                               "model_updating.parameters": ["stiffness"]})
+    on = with_overrides(cfg, {"model_updating.enabled": True})
+    return cfg, run_test(build(cfg)), run_test(build(off)), run_test(build(on))
+
+
+def test_with_updating_off_the_results_are_todays(loop_runs):
+    """Every history of a test with ``[model_updating]`` off (its other settings changed) is
+    bit for bit the one without the section, and the file has nothing of the updating."""
+    _, plain, off, _ = loop_runs
+    timing = {"step_compute_us", "step_lateness_us"}
+    assert set(plain.data_vars) == set(off.data_vars)
+    assert "S1_estimate" not in off and "model_updating" not in off.attrs
+    for name in set(plain.data_vars) - timing:
+        np.testing.assert_array_equal(plain[name].values, off[name].values, err_msg=name)
+
+
+def test_in_the_loop_s1_is_estimated_and_s2_follows(loop_runs):
+    """With updating on, the file holds S1's estimates and their variances every step; by
+    4 s every storey's stiffness is within 5 % of the specimen's (×1.15) and S2's storeys
+    follow it (the factor applied within 5 % of 1.15), S2 then differs from the run
+    without updating; the filter has not failed."""
+    from rtdst.substructures.building import build_building
+
+    cfg, plain, _, on = loop_runs
+    s1 = build_building(cfg.buildings[0])
+    names = list(on["updated_parameter"].values)
+    assert names[:4] == ["k1_1", "k1_2", "k1_3", "k1_4"] and names[-1] == "alpha"
+    est = on["S1_estimate"].values
+    assert est.shape == (on["time"].size, 9) and np.isfinite(est).all()
+    np.testing.assert_allclose(est[-1, :4], TRUE[0] * s1.k1, rtol=0.05)
+    assert np.all(on["S1_estimate_log_variance"].values[-1, :4] < 0.02**2)
+    assert on["updating_factor"].values[-1, 0] == pytest.approx(TRUE[0], rel=0.05)
+    assert on["updating_factor"].values[0, 0] == 1.0
+    assert on.attrs["model_updating"] == "ukf"
+    assert not np.array_equal(on["S2_displacement"].values, plain["S2_displacement"].values)
+
+
+def test_the_updating_step_allocates_nothing(s1):
+    """The filter's and the follower's compiled step, driven from a compiled loop, allocates
+    nothing per step (numba's allocation statistics)."""
+    from numba import njit
+    from numba.core.runtime import _nrt_python as nrt
+    from numba.core.runtime import rtsys
+
+    from rtdst.config.schema import ModelUpdating
+    from rtdst.realtime.updating import make_follower, updating_step
+    from rtdst.solvers.bundles import pack_buildings
+
+    @njit
+    def drive(n, meas, a, f, b, slin):
+        status = 0
+        for k in range(n):
+            meas[0] = 1e-3 * k
+            status += updating_step(k, meas, a, f, b, slin, 0.1)
+        return status
+
+    if not nrt.memsys_stats_enabled():
+        nrt.memsys_enable_stats()
+    settings = ModelUpdating(enabled=True, start=0.0, interval=DT)
+    b = pack_buildings([s1], [s1.platform])
+    slin = np.eye(s1.n)
+    a = _filter(s1)
+    f = make_follower(settings, s1.n, [s1], b, slin, 400, 9, DT)
+    meas = np.zeros(2 * s1.n + 3)
+    drive(2, meas, a, f, b, slin)
+    counts = []
+    for n in (100, 300):
+        before = rtsys.get_allocation_stats().alloc
+        assert drive(n, meas, a, f, b, slin) == 0
+        counts.append(rtsys.get_allocation_stats().alloc - before)
+    assert counts[0] == counts[1]  # the same for 100 and 300 steps: nothing per step

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import warnings
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Literal
 
@@ -33,7 +34,7 @@ from rtdst.config.sizes import (
 )
 from rtdst.interrupts import StopSignal, check_stop, interruptible, stop_requested
 from rtdst.lab import Lab, lab_from_config
-from rtdst.lab.factory import table_limits
+from rtdst.lab.factory import table_limits, true_config
 from rtdst.motion import Excitation, G, Record, load_record, make_excitation, prepare
 from rtdst.motion.processing import resample, trimmed
 from rtdst.realtime.executive import OverrunPolicy, run_realtime
@@ -41,8 +42,9 @@ from rtdst.realtime.partitioned import PartitionedTest
 from rtdst.realtime.results import result_of_test
 from rtdst.results import to_dataset
 from rtdst.solvers import simulate_monolithic
+from rtdst.substructures.building import build_building
 
-__all__ = ["build", "check_run_size", "excitation_for", "run_test", "simulate"]
+__all__ = ["build", "check_run_size", "excitation_for", "run_test", "simulate", "simulate_truth"]
 
 
 def check_run_size(cfg: SystemConfig, base_dir: Path | None = None, order: str = "reduced",
@@ -90,6 +92,18 @@ def simulate(model: SystemModel, motion: Record | Excitation | None = None,
                                        _run_attrs(model, exc, "simulation")), model)
 
 
+def simulate_truth(model: SystemModel, motion: Record | Excitation | None = None,
+                   progress: Progress = None, base_dir: Path | None = None) -> xr.Dataset:
+    """The monolithic simulation with every building at the virtual specimen's parameters
+    (:func:`~rtdst.lab.factory.true_config`): the truth a test's numerical buildings are
+    scored against when the specimen differs from its model (design §14)."""
+    cfg = true_config(model.config)
+    truth = replace(model, config=cfg, buildings=[build_building(b) for b in cfg.buildings])
+    ds = simulate(truth, motion, progress, base_dir)
+    ds.attrs["reference"] = "truth"
+    return ds
+
+
 def run_test(model: SystemModel, motion: Record | Excitation | None = None, *,
              realtime: bool = False, lab: Lab | None = None, progress: Progress = None,
              base_dir: Path | None = None, rt_priority: int | None = None,
@@ -121,7 +135,8 @@ def run_test(model: SystemModel, motion: Record | Excitation | None = None, *,
         model, exc, lab, coupling=tc.coupling, compensation=compensation,
         table_model=getattr(tc, "table_model", None), limits=table_limits(cfg),
         force=tc.force, rocking=(tc.rocking_equivalence, tc.rocking_damping_floor),
-        residual_lowpass=tc.residual_lowpass))
+        residual_lowpass=tc.residual_lowpass, updating=cfg.model_updating,
+        measurement_noise=_sensor_noise(cfg)))
     check_stop()
     step = test.step
     if progress is not None and not realtime:
@@ -163,6 +178,15 @@ def run_test(model: SystemModel, motion: Record | Excitation | None = None, *,
         ds["link_round_trip_us"] = ("link_step", np.array(lab.round_trips_us), {
             "units": "us", "long_name": "round trip of each command (ramp-down included)"})
     return ds
+
+
+def _sensor_noise(cfg: SystemConfig) -> float:
+    """The accelerometers' noise the filter assumes (m/s² RMS): ``measurement_noise``, else
+    the virtual lab's noise and quantisation, ``√(noise² + lsb²/12)`` (design §14)."""
+    given = cfg.model_updating.measurement_noise
+    v = cfg.test.virtual_lab
+    return float(given) if given is not None else float(np.hypot(v.noise_rms,
+                                                                 v.lsb / np.sqrt(12.0)))
 
 
 def _timing(outcome, lab: Lab) -> dict[str, object]:

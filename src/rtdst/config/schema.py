@@ -588,7 +588,9 @@ class ModelUpdating(_Section):
     ``parameters`` — initial storey stiffness and yield force per storey, the post-yield
     ratio ``α`` of the building — and every ``interval`` s each numerical building follows:
     per storey, its parameter = its nominal × (the estimate / the physical nominal), the
-    factor within ``bounds``. ``twin`` maps a numerical building to the physical storey
+    factor within ``bounds``, once the estimate is known to ``confidence`` (the standard
+    deviation of its logarithm; a yield force, and α, once the storey, any storey, has
+    yielded). ``twin`` maps a numerical building to the physical storey
     (1-based) each of its storeys follows (default: storey i ↔ i). Noises: the sensors'
     ``measurement_noise`` (m/s² RMS; default the virtual lab's ``noise_rms`` and ``lsb``),
     the model's ``state_noise`` (m/s² RMS on the floors), the parameters' random walk
@@ -600,9 +602,10 @@ class ModelUpdating(_Section):
     estimator: Literal["ukf"] = "ukf"
     parameters: list[UpdatedParameter] = Field(
         default_factory=lambda: ["stiffness", "yield_force", "hardening_ratio"], min_length=1)
-    interval: Annotated[float, Field(gt=0.0, le=1e4)] = 0.25  # s
+    interval: Annotated[float, Field(gt=0.0, le=1e4)] = 0.01  # s
     start: Annotated[float, Field(ge=0.0, le=1e5)] = 1.0  # s before S2 first follows
     bounds: tuple[Scale, Scale] = (0.5, 2.0)
+    confidence: Annotated[float, Field(gt=0.0, le=1.0)] = 0.02
     twin: dict[str, list[Annotated[int, Field(ge=1)]]] = Field(default_factory=dict)
     measurement_noise: Annotated[float, Field(gt=0.0, le=1e3)] | None = None  # m/s²
     state_noise: Annotated[float, Field(ge=0.0, le=1e3)] = 0.05  # m/s²

@@ -10,7 +10,7 @@ from rtdst.config import SystemConfig
 from rtdst.lab.base import Lab, LabError, TableLimits
 from rtdst.lab.replay import ReplayLab
 from rtdst.lab.virtual import Specimen, TableModel, VirtualLab
-from rtdst.substructures.building import ShearBuilding
+from rtdst.substructures.building import ShearBuilding, build_building
 from rtdst.units import G
 
 
@@ -25,6 +25,28 @@ def specimen_for(cfg: SystemConfig, building: ShearBuilding) -> Specimen:
         building.damping_ratio if v.specimen_damping_ratio is None else v.specimen_damping_ratio,
         heights=building.heights,
     )
+
+
+def true_config(cfg: SystemConfig) -> SystemConfig:
+    """The system at the virtual specimen's parameters, every building: what a test with a
+    known specimen should find (design §14). The numerical buildings, built to the same
+    design as the physical one, carry its factors on their own nominal storeys; the
+    stiffness as built (after any period scaling), the mass, the yield force and the
+    post-yield ratio scaled by ``specimen_*``, the damping ratio the specimen's."""
+    v = cfg.test.virtual_lab
+    buildings = []
+    for b in cfg.buildings:
+        built = build_building(b)
+        update = {"storey_stiffness": [float(k) for k in built.k1 * v.specimen_stiffness_scale],
+                  "fixed_base_period": None,
+                  "floor_masses": [m * v.specimen_mass_scale for m in b.floor_masses],
+                  "hardening_ratio": min(1.0, b.hardening_ratio * v.specimen_hardening_scale)}
+        if b.yield_force is not None:
+            update["yield_force"] = [f * v.specimen_yield_scale for f in b.yield_force]
+        if v.specimen_damping_ratio is not None:
+            update["damping_ratio"] = v.specimen_damping_ratio
+        buildings.append(b.model_copy(update=update))
+    return cfg.model_copy(update={"buildings": buildings})
 
 
 def table_model(cfg: SystemConfig) -> TableModel:

@@ -44,7 +44,7 @@ from numba.experimental import structref
 from scipy import signal
 
 from rtdst.branch.model import SystemModel
-from rtdst.config.schema import Compensation
+from rtdst.config.schema import Compensation, ModelUpdating
 from rtdst.host.memory import prefaulted
 from rtdst.interrupts import check_stop, interruptible
 from rtdst.lab.base import Lab, LabSetup, TableLimits, validate_measurement
@@ -59,6 +59,14 @@ from rtdst.realtime.rocking import (
     rocking_step,
 )
 from rtdst.realtime.soil_step import AttachedBuilding, SoilStateSpace
+from rtdst.realtime.updating import (
+    Follower,
+    UkfArrays,
+    make_follower,
+    make_ukf,
+    parameter_names,
+    updating_step,
+)
 from rtdst.solvers import newmark
 from rtdst.solvers.bundles import building_state, pack_buildings
 from rtdst.solvers.kernels import (
@@ -720,7 +728,8 @@ class PartitionedTest:
                  table_model: object | None = None, limits: TableLimits | None = None,
                  force: bool = False,
                  rocking: tuple[Equivalence, float] = ("first_storey", 0.05),
-                 residual_lowpass: float = 0.0) -> None:
+                 residual_lowpass: float = 0.0, updating: ModelUpdating | None = None,
+                 measurement_noise: float = 0.01) -> None:
         self.physical = _physical_of(model)
         self.model, self.excitation, self.lab, self.coupling = model, excitation, lab, coupling
         self.numerical = [b for b in model.buildings if b.role != "physical"]
@@ -768,6 +777,25 @@ class PartitionedTest:
         #: the table's true acceleration where the lab knows it (an emulation), else None
         self.table_truth: np.ndarray | None = None
         self.status_text = ""
+        #: on-line model updating (design §14): the filter on the physical building and how
+        #: the numerical buildings follow it; ``None`` when off
+        self.ukf: UkfArrays | None = None
+        self.follower: Follower | None = None
+        self.updating_failed_at = -1
+        if updating is not None and updating.enabled:
+            self._updating(updating, measurement_noise)
+
+    def _updating(self, settings: ModelUpdating, noise: float) -> None:
+        """The filter and the follower over the numerical buildings' packed arrays."""
+        phys = self.physical
+        self.ukf = make_ukf(phys.masses, phys.damping_matrix, phys.k1, phys.fy, phys.alpha,
+                            self.dt, settings, noise)
+        names = parameter_names(phys.n, list(settings.parameters))
+        b, slin = self._bundles[9], self._bundles[10]
+        self.follower = make_follower(settings, phys.n, self.numerical, b, slin, self.n_steps,
+                                      len(names), self.dt)
+        self.updated_parameters = names
+        self._a1 = float(newmark.coefficients(self.dt)[newmark.A1])
 
     def _check_stability(self, force: bool) -> None:
         """The spectral radius of the coupled step; refuse a divergent loop unless forced."""
@@ -843,6 +871,12 @@ class PartitionedTest:
         # the compiled entry for exactly these argument types: a call skips numba's per-call
         # type dispatch (design §10.7)
         self._entry = self._kernel.compile((typeof(0), typeof(meas), typeof(self._frame)))
+        if self.ukf is not None:
+            b, slin = self._bundles[9], self._bundles[10]
+            updating_step(0, meas, *_copied((self.ukf, self.follower, b, slin)), self._a1)
+            self._update = updating_step.compile((typeof(0), typeof(meas), typeof(self.ukf),
+                                                  typeof(self.follower), typeof(b),
+                                                  typeof(slin), typeof(self._a1)))
 
     def step(self, k: int) -> None:
         """One loop step (paper §3.4); raises on a bad measurement or a failed step."""
@@ -854,6 +888,11 @@ class PartitionedTest:
         m = lab.measure()
         validate_measurement(m, k)
         code = self._entry(k, m.buffer, self._frame)
+        if self.ukf is not None and code == OK and self.updating_failed_at < 0:
+            # after the step: the numerical buildings follow from the next step on
+            if self._update(k, m.buffer, self.ukf, self.follower, self._bundles[9],
+                            self._bundles[10], self._a1) != OK:
+                self.updating_failed_at = k
         if self.lab_shear is not None:
             self.lab_shear[k] = lab.storey_shear
         if self.table_truth is not None:

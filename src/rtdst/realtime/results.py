@@ -45,6 +45,7 @@ def result_of_test(test: PartitionedTest, outcome: RunOutcome) -> SimulationResu
                              {"units": "us", "long_name": "start of the step after its "
                               "deadline"}),
         **_stop_histories(test, exc.time[done - 1] if done else 0.0),
+        **_updating_signals(test, done),
     }
     return SimulationResult(
         time=exc.time[:done], buildings=buildings, platform_names=list(test.model.platform_names),
@@ -104,6 +105,32 @@ def _loop_signals(test: PartitionedTest, rec: np.ndarray) -> dict[str, tuple]:
             ("time", f"{phys}_storey"), rec[:, test.cols.block("phys_measured")],
             {"units": "m/s2", "long_name": "absolute floor acceleration as measured "
              "(before the rocking correction)"}),
+    }
+
+
+def _updating_signals(test: PartitionedTest, done: int) -> dict[str, tuple]:
+    """The model updating's estimates of the physical building, their log variances and the
+    factors the numerical buildings took (design §14); nothing when off."""
+    f = test.follower
+    if f is None:
+        return {}
+    phys = test.physical.name
+    dims = ("time", "updated_parameter")
+    return {
+        "updated_parameter": (("updated_parameter",), np.array(test.updated_parameters), {
+            "long_name": "estimated parameter: k1_i initial stiffness, fy_i yield force of "
+            "storey i, alpha the post-yield ratio"}),
+        f"{phys}_estimate": (dims, f.values[:done].copy(), {
+            "units": "SI (N/m, N, 1)", "long_name": "the filter's estimate of the physical "
+            "building's parameter"}),
+        f"{phys}_estimate_log_variance": (dims, f.variances[:done].copy(), {
+            "units": "1", "long_name": "variance of the estimate's logarithm (≈ relative "
+            "variance)"}),
+        "updating_factor": (("time", "updated_kind"), f.applied[:done].copy(), {
+            "units": "1", "long_name": "factors on the first numerical storey's nominal "
+            "stiffness, yield force and α"}),
+        "updated_kind": (("updated_kind",), np.array(["stiffness", "yield_force",
+                                                      "hardening_ratio"]), {}),
     }
 
 
@@ -170,6 +197,9 @@ def _meta(test: PartitionedTest, rec: np.ndarray) -> dict[str, object]:
         "rocking": ("exact (emulated)" if test.exact_rocking
                     else f"{test.rocking.name} equivalence (design §2.7)"),
         "rocking_equivalence": test.rocking.name,
+        **({} if test.follower is None else {"model_updating": "ukf" + (
+            f" (failed at step {test.updating_failed_at})"
+            if test.updating_failed_at >= 0 else "")}),
     }
 
 

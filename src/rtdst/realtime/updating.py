@@ -431,3 +431,137 @@ def parameter_names(n: int, names: list[str]) -> list[str]:
     if "hardening_ratio" in names:
         out.append("alpha")
     return out
+
+
+# slots of ``Follower.par``
+_EVERY, _START, _LOW, _HIGH, _FAILED, _YIELDED, _AK, _AY, _AA, _SURE = range(10)
+_YIELD_REACHED = 0.99  # a storey has yielded once the filter's |z| reaches this of its F_y
+
+
+class Follower(NamedTuple):
+    """How the numerical buildings follow the filter (design §14), allocated once: ``par``
+    (``_EVERY`` steps between updates from step ``_START``, the factors' bounds, whether the
+    filter failed, whether any storey has yielded), per numerical storey ``twin`` the
+    physical storey it follows and ``owner`` its building, their nominal ``k1``, ``fy``,
+    ``alpha`` (per building), ``c`` and ``slin`` (the lagged coupling's Newmark matrix), the
+    physical storeys' ``yielded`` flags, and per step the estimates ``values``, their log
+    variances ``variances`` and the factors applied to the first numerical storey
+    (stiffness, yield force, α: ``applied``)."""
+
+    par: np.ndarray
+    twin: np.ndarray
+    owner: np.ndarray
+    k1: np.ndarray
+    fy: np.ndarray
+    alpha: np.ndarray
+    c: np.ndarray
+    slin: np.ndarray
+    yielded: np.ndarray
+    factors: np.ndarray
+    values: np.ndarray
+    variances: np.ndarray
+    applied: np.ndarray
+
+
+def make_follower(settings: ModelUpdating, physical_n: int, numerical: list, b, slin,
+                  n_steps: int, npar: int, dt: float) -> Follower:
+    """The :class:`Follower` of the numerical buildings ``numerical`` (packed as ``b``, with
+    the lagged coupling's ``slin``): each storey follows the physical storey its ``twin`` map
+    names (1-based in the settings), storey i ↔ i by default."""
+    twin, owner = [], []
+    for j, nb in enumerate(numerical):
+        storeys = settings.twin.get(nb.name, list(range(1, nb.n + 1)))
+        if len(storeys) != nb.n or max(storeys) > physical_n:
+            raise ValueError(f"model_updating.twin.{nb.name}: {storeys} does not fit "
+                             f"{nb.n} storeys following {physical_n}")
+        twin += [s - 1 for s in storeys]
+        owner += [j] * nb.n
+    par = np.zeros(10)
+    par[_SURE] = settings.confidence
+    par[_AK] = par[_AY] = par[_AA] = 1.0
+    par[_EVERY] = max(1, round(settings.interval / dt))
+    par[_START] = round(settings.start / dt)
+    par[_LOW], par[_HIGH] = settings.bounds
+    return Follower(
+        par=par, twin=np.array(twin, np.int64), owner=np.array(owner, np.int64),
+        k1=b.k1.copy(), fy=b.fy.copy(), alpha=b.alpha.copy(), c=b.c.copy(), slin=slin.copy(),
+        yielded=np.zeros(physical_n), factors=np.ones((3, physical_n)),
+        values=np.full((n_steps, npar), np.nan), variances=np.full((n_steps, npar), np.nan),
+        applied=np.full((n_steps, 3), np.nan))
+
+
+@njit(cache=True, nogil=True)
+def _follow(a: UkfArrays, f: Follower, b, slin, coef_a1: float) -> None:
+    """Set the numerical buildings' storeys to nominal × (estimate / physical nominal),
+    each factor within the bounds, from the estimates known to ``_SURE`` (the standard
+    deviation of their logarithm; until then a factor holds, 1 at first); a yield force
+    (and α) only once the physical storey (any storey) has yielded: before, the filter only
+    bounds it from below."""
+    n, ik, ify, ia = a.idx[_N], a.idx[_IK], a.idx[_IFY], a.idx[_IA]
+    off = 3 * n
+    lo, hi, sure = f.par[_LOW], f.par[_HIGH], f.par[_SURE] ** 2
+    fac = f.factors
+    for i in range(n):
+        j = off + ik + i
+        if ik >= 0 and a.p[j, j] < sure:
+            fac[0, i] = min(max(math.exp(a.x[j]), lo), hi)
+        j = off + ify + i
+        if ify >= 0 and f.yielded[i] != 0.0 and a.p[j, j] < sure:
+            fac[1, i] = min(max(math.exp(a.x[j]), lo), hi)
+    j = off + ia
+    if ia >= 0 and f.par[_YIELDED] != 0.0 and a.p[j, j] < sure:
+        fac[2, 0] = min(max(math.exp(a.x[j]), lo), hi)
+    fa = fac[2, 0]
+    for j in range(f.alpha.size):
+        b.alpha[j] = min(1.0, f.alpha[j] * fa)
+    nb = f.twin.size
+    for r in range(nb):
+        t = f.twin[r]
+        b.k1[r] = f.k1[r] * fac[0, t]
+        b.fy[r] = f.fy[r] * fac[1, t]
+    # the damping keeps its ratio: Rayleigh on the new stiffness, √(mean factor) per building
+    for r in range(nb):
+        owner = f.owner[r]
+        mean, count = 0.0, 0
+        for q in range(nb):
+            if f.owner[q] == owner:
+                mean += fac[0, f.twin[q]]
+                count += 1
+        scale = math.sqrt(mean / count)
+        for q in range(nb):
+            b.c[r, q] = f.c[r, q] * scale
+            slin[r, q] = f.slin[r, q] + coef_a1 * (b.c[r, q] - f.c[r, q])
+    f.par[_AK] = fac[0, f.twin[0]] if nb else 1.0
+    f.par[_AY] = fac[1, f.twin[0]] if nb else 1.0
+    f.par[_AA] = fa
+
+
+@njit(cache=True, nogil=True)
+def updating_step(k: int, meas: np.ndarray, a: UkfArrays, f: Follower, b, slin,
+                  coef_a1: float) -> int:
+    """The filter's step ``k`` on the lab's measurement buffer ``meas`` (floor
+    accelerations, then the table's), the estimates recorded, and every ``_EVERY`` steps
+    from ``_START`` the numerical buildings set to follow. A failed filter (its covariance
+    lost) stops following and keeps the last factors; the test goes on. Returns the
+    filter's status."""
+    if f.par[_FAILED] != 0.0:
+        return OK
+    n = a.idx[_N]
+    code = ukf_step(a, meas[:n], meas[n], k == 0)
+    if code != OK:
+        f.par[_FAILED] = 1.0
+        return code
+    estimates(a, f.values[k], f.variances[k])
+    ify = a.idx[_IFY]
+    for i in range(n):
+        fy = a.fynom[i]
+        if ify >= 0:
+            fy = a.fynom[i] * math.exp(a.x[3 * n + ify + i])
+        if abs(a.x[2 * n + i] * a.zscale[i]) >= _YIELD_REACHED * fy:
+            f.yielded[i] = 1.0
+            f.par[_YIELDED] = 1.0
+    start, every = int(f.par[_START]), int(f.par[_EVERY])
+    if k >= start and (k - start) % every == 0:
+        _follow(a, f, b, slin, coef_a1)
+    f.applied[k, 0], f.applied[k, 1], f.applied[k, 2] = f.par[_AK], f.par[_AY], f.par[_AA]
+    return OK
