@@ -16,7 +16,11 @@ errors at the end (%; the yield force of the storeys that yielded only: the othe
 only bounded from below), the filter's per-step cost (µs, its own compiled step timed
 alone on the test's measurements) and the loop's. ``--grid``: the table's servo frequency,
 servo damping and pure delay at 0.7 and 1.3 times their values (the corners of the
-tracking benchmark's ±30 % grid) on Tianjin 0.3 g with updating on: stable, and S2's error.
+tracking benchmark's ±30 % grid) on Tianjin 0.3 g (first ``--grid-duration`` s) with
+updating on: stable, and S2's error. Each case also runs the test with every S2 storey
+following S1's storey 1 (``twin = {S2 = [1, 1, 1, 1]}``: the same steel, and storey 1 the
+one that yields), and says when S1 and (in the truth) S2 first yield: S2 cannot follow a
+yield force S1 has not shown yet.
 Targets (issue): S2 NRMS ≤ 3 % with updating; estimates within 5 %; ≤ 50 µs per step.
 The machine may be shared: the costs are CPU time of this process, quoted with its load.
 """
@@ -75,9 +79,11 @@ def _parameter_errors(ds, cfg) -> dict[str, object]:
 
 
 def _yielded_storeys(ds, s1) -> list[int]:
-    """The storeys whose spring the virtual lab took past its yield force."""
+    """The storeys the virtual lab took through a plastic excursion of at least half the
+    yield drift (peak shear ≥ F_y (1 + α/2)); one that only touches its yield force bounds
+    it from below."""
     shear = np.abs(ds["S1_shear"].values).max(axis=0)
-    return [i for i in range(s1.n) if shear[i] >= 0.999 * s1.fy[i]]
+    return [i for i in range(s1.n) if shear[i] >= s1.fy[i] * (1.0 + 0.5 * s1.alpha)]
 
 
 def _filter_cost(ds, cfg) -> float:
@@ -96,51 +102,89 @@ def _filter_cost(ds, cfg) -> float:
     return 1e6 * (time.process_time() - start) / max(1, table.size - 1)
 
 
-def run_case(name: str, settings: dict, duration: float) -> dict[str, object]:
+def _config(name: str, settings: dict, duration: float):
     record, pga = CASES[name]
     overrides = {**FACTORS, **settings, "ground_motion.record": record,
                  "ground_motion.pga_g": pga}
     if duration > 0:
         overrides["ground_motion.duration"] = duration
-    cfg = with_overrides(paper_config(), overrides)
+    return with_overrides(paper_config(), overrides)
+
+
+def _updated(cfg, truth, twin: list[int] | None = None) -> tuple[object, dict, float]:
+    """The test with updating on (``twin``: every S2 storey following that S1 storey list),
+    its S2 scores against ``truth`` and its loop's CPU µs per step."""
+    on = {"model_updating.enabled": True}
+    if twin is not None:
+        on["model_updating.twin"] = {"S2": twin}
+    cfg_on = with_overrides(cfg, on)
+    start = time.process_time()
+    ds = run_test(build(cfg_on))
+    loop_us = 1e6 * (time.process_time() - start) / ds["time"].size
+    return ds, _s2_scores(ds, truth), loop_us
+
+
+def run_case(name: str, settings: dict, duration: float) -> dict[str, object]:
+    cfg = _config(name, settings, duration)
     model = build(cfg)
     truth = simulate_truth(model)
     nominal = run_test(model)
-    cfg_on = with_overrides(cfg, {"model_updating.enabled": True})
-    model_on = build(cfg_on)
-    start = time.process_time()
-    updated = run_test(model_on)
-    loop_s = time.process_time() - start
-    s_on, s_off = _s2_scores(updated, truth), _s2_scores(nominal, truth)
+    s_off = _s2_scores(nominal, truth)
+    updated, s_on, loop_us = _updated(cfg, truth)
+    _, s_uni, _ = _updated(cfg, truth, [1] * len(cfg.buildings[1].floor_masses))
     out = {"s2_nrms_truth_updated": s_on["worst"], "s2_nrms_truth_nominal": s_off["worst"],
-           "s2_updated": s_on, "s2_nominal": s_off,
+           "s2_nrms_truth_updated_uniform_twin": s_uni["worst"],
+           "s2_updated": s_on, "s2_nominal": s_off, "s2_updated_uniform_twin": s_uni,
            "parameters": _parameter_errors(updated, cfg),
-           "filter_step_us": _filter_cost(updated, cfg_on),
-           "loop_step_us_with_updating": 1e6 * loop_s / updated["time"].size,
+           "s1_first_yield_s": _first_yield(updated, "S1", truth_cfg(cfg)),
+           "s2_first_yield_truth_s": _first_yield(truth, "S2", truth_cfg(cfg)),
+           "filter_step_us": _filter_cost(updated, cfg),
+           "loop_step_us_with_updating": loop_us,
            "completed": bool(updated.attrs.get("completed", True)),
            "model_updating": updated.attrs.get("model_updating", "")}
-    print(f"{name}: S2 vs truth {s_on['worst']:.2f} % updated, {s_off['worst']:.2f} % "
-          f"nominal; S1 parameters worst {out['parameters']['worst_scored_pct']:.2f} % "
+    print(f"{name}: S2 vs truth {s_on['worst']:.2f} % updated ({s_uni['worst']:.2f} % with "
+          f"every S2 storey following S1's first), {s_off['worst']:.2f} % nominal; S1 "
+          f"parameters worst {out['parameters']['worst_scored_pct']:.2f} % "
           f"({', '.join(out['parameters']['scored'])}); filter {out['filter_step_us']:.1f} "
           "µs/step")
     return out
 
 
+def truth_cfg(cfg):
+    from rtdst.lab.factory import true_config
+
+    return true_config(cfg)
+
+
+def _first_yield(ds, building: str, cfg) -> float | None:
+    """When any storey of ``building`` first reaches its (true) yield force, s."""
+    from rtdst.substructures.building import build_building
+
+    b = build_building(next(x for x in cfg.buildings if x.name == building))
+    hit = np.abs(ds[f"{building}_shear"].values) >= 0.999 * b.fy
+    steps = np.flatnonzero(hit.any(axis=1))
+    return float(ds["time"].values[steps[0]]) if steps.size else None
+
+
 def run_grid(settings: dict, duration: float) -> list[dict[str, object]]:
     """Corners of the ±30 % grid of the table's dynamics, Tianjin 0.3 g, updating on."""
     base = paper_config().test.virtual_lab
+    cfg = _config("tianjin-0.3", settings, duration)
+    truth = simulate_truth(build(cfg))
     rows = []
     for fs, zs, dl in itertools.product((0.7, 1.3), repeat=3):
         table = {"test.virtual_lab.servo_frequency": base.servo_frequency * fs,
                  "test.virtual_lab.servo_damping": base.servo_damping * zs,
                  "test.virtual_lab.delay": base.delay * dl}
         try:
-            case = run_case("tianjin-0.3", {**settings, **table}, duration)
-            rows.append({"factors": [fs, zs, dl], "stable": case["completed"],
-                         "s2_nrms_truth_updated": case["s2_nrms_truth_updated"],
-                         "s2_nrms_truth_nominal": case["s2_nrms_truth_nominal"]})
+            ds, scores, _ = _updated(with_overrides(cfg, table), truth)
+            rows.append({"factors": [fs, zs, dl],
+                         "stable": bool(ds.attrs.get("completed", True)),
+                         "model_updating": ds.attrs.get("model_updating", ""),
+                         "s2_nrms_truth_updated": scores["worst"]})
         except (FloatingPointError, RuntimeError, ValueError) as exc:
             rows.append({"factors": [fs, zs, dl], "stable": False, "error": str(exc)})
+        print("grid", rows[-1])
     return rows
 
 
@@ -151,6 +195,8 @@ def main() -> None:
                         help="first this many s of each record (0 = the whole record)")
     parser.add_argument("--cases", nargs="*", default=list(CASES), choices=list(CASES))
     parser.add_argument("--grid", action="store_true", help="also the table-dynamics grid")
+    parser.add_argument("--grid-duration", type=float, default=12.0,
+                        help="first this many s of Tianjin 0.3 g on the grid")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = parser.parse_args()
     settings = {k: tomllib.loads(f"v = {v}")["v"]
@@ -160,7 +206,7 @@ def main() -> None:
                                  "cases": {c: run_case(c, settings, args.duration)
                                            for c in args.cases}}
     if args.grid:
-        report["grid"] = run_grid(settings, args.duration)
+        report["grid"] = run_grid(settings, args.grid_duration)
     report["load_average_after"] = machine()["load_average"]
     write_json(report, args.json)
 

@@ -220,6 +220,18 @@ def test_with_updating_off_the_results_are_todays(loop_runs):
         np.testing.assert_array_equal(plain[name].values, off[name].values, err_msg=name)
 
 
+def test_the_report_draws_the_estimates(loop_runs, tmp_path):
+    """The report's figure of the updating: one panel per kind of parameter; a test without
+    updating has none to draw (a clear error)."""
+    from rtdst.report.figures import plot_model_updating
+
+    _, plain, _, on = loop_runs
+    path = plot_model_updating(on, tmp_path / "updating.png")
+    assert path.stat().st_size > 10_000
+    with pytest.raises(ValueError, match="no S1_estimate"):
+        plot_model_updating(plain, tmp_path / "none.png")
+
+
 def test_in_the_loop_s1_is_estimated_and_s2_follows(loop_runs):
     """With updating on, the file holds S1's estimates and their variances every step; by
     4 s every storey's stiffness is within 5 % of the specimen's (×1.15) and S2's storeys

@@ -21,7 +21,7 @@ if TYPE_CHECKING:  # the lazy names below, for type checkers and IDEs
     from rtdst.config import ConfigError, load_config, paper_config
     from rtdst.motion import load_record
     from rtdst.results import open_result
-    from rtdst.workflow import build, excitation_for, run_test, simulate
+    from rtdst.workflow import build, excitation_for, run_test, simulate, simulate_truth
 
 _LAZY = {
     "load_config": "rtdst.config",
@@ -30,13 +30,15 @@ _LAZY = {
     "build": "rtdst.workflow",
     "simulate": "rtdst.workflow",
     "run_test": "rtdst.workflow",
+    "simulate_truth": "rtdst.workflow",
     "excitation_for": "rtdst.workflow",
     "load_record": "rtdst.motion",
     "open_result": "rtdst.results",
 }
 
 __all__ = ["ConfigError", "__version__", "build", "excitation_for", "load_config",
-           "load_record", "open_result", "paper_config", "run_test", "simulate"]
+           "load_record", "open_result", "paper_config", "run_test", "simulate",
+           "simulate_truth"]
 
 
 def __getattr__(name: str) -> Any:

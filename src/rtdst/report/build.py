@@ -115,6 +115,12 @@ def _case_figures(item: CaseSummary, fig_dir: Path) -> list[FigureEntry]:
             figures.plot_tracking(test, Path(f"{stem}_tracking.png")),
             f"Case {case.id}: table tracking scored by the RTHS benchmark criteria — target "
             "against achieved acceleration, and the spectrum of the tracking error."))
+    if test is not None and "updating_factor" in test:
+        entries.append(FigureEntry(
+            figures.plot_model_updating(test, Path(f"{stem}_updating.png")),
+            f"Case {case.id}: on-line model updating — the physical building's estimated "
+            "parameters over nominal with ±2σ, and the factors the numerical buildings "
+            "took."))
     if test is not None and item.timing is not None:
         entries.append(FigureEntry(
             figures.plot_step_timing(test, Path(f"{stem}_timing.png")),

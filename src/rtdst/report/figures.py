@@ -338,3 +338,41 @@ def plot_step_timing(test: xr.Dataset, path: Path) -> Path:
                  f"p99 {stats['compute_p99_us']:.1f} µs, max {stats['compute_max_us']:.1f} µs; "
                  f"{stats['overruns']} overruns", fontsize=10)
     return _save(fig, path)
+
+
+def plot_model_updating(test: xr.Dataset, path: Path) -> Path:
+    """The model updating's estimates (design §14): each of the physical building's
+    parameters over its nominal, with its ±2σ band (from the variance of its logarithm), one
+    panel per kind (stiffness, yield force, post-yield ratio), and the factors the numerical
+    buildings took."""
+    phys = str(test.attrs.get("physical", "S1"))
+    key = f"{phys}_estimate"
+    if key not in test:
+        raise ValueError(f"plot_model_updating: the test has no {key} (updating was off)")
+    t = test["time"].values
+    names = [str(n) for n in test["updated_parameter"].values]
+    est = np.asarray(test[key].values, float)
+    std = np.sqrt(np.asarray(test[f"{phys}_estimate_log_variance"].values, float))
+    kinds = [(p, label) for p, label in (("k1_", "initial stiffness"), ("fy_", "yield force"),
+                                         ("alpha", "post-yield ratio α"))
+             if any(n.startswith(p) for n in names)]
+    fig = _figure(9.0, 2.6 * len(kinds) + 0.8)
+    axes = fig.subplots(len(kinds), 1, sharex=True, squeeze=False)[:, 0]
+    factor = test["updating_factor"].values if "updating_factor" in test else None
+    for row, (ax, (prefix, label)) in enumerate(zip(axes, kinds, strict=True)):
+        for j, name in enumerate(names):
+            if not name.startswith(prefix):
+                continue
+            ratio = est[:, j] / est[0, j]  # over the prior: the nominal
+            line = ax.plot(t, ratio, linewidth=0.9, label=name)[0]
+            ax.fill_between(t, ratio * np.exp(-2 * std[:, j]), ratio * np.exp(2 * std[:, j]),
+                            color=line.get_color(), alpha=0.15, linewidth=0)
+        if factor is not None:
+            ax.plot(t, factor[:, row], color="k", linestyle="--", linewidth=0.8,
+                    label="applied to the numerical storeys")
+        ax.set_ylabel(f"{label}\n/ nominal")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=7, ncol=3)
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle(f"Model updating: {phys}'s estimates over nominal (±2σ)", fontsize=10)
+    return _save(fig, path)
