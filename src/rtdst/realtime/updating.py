@@ -132,7 +132,7 @@ def make_ukf(masses: np.ndarray, damping: np.ndarray, k1: np.ndarray, fy: np.nda
         prm=np.zeros((3, n)), last=np.zeros(1))
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def _parameters(par, idx, knom, fynom, x, prm) -> float:
     """The storey stiffness, yield force (``prm[0]``, ``prm[1]``) and α of state ``x``;
     ``prm[2, 0]`` the damping's factor."""
@@ -156,7 +156,7 @@ def _parameters(par, idx, knom, fynom, x, prm) -> float:
     return min(alpha, 1.0)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def _accelerations(n, s, so, x, alpha, prm, masses, cnom, zscale, out, aoff) -> None:
     """Relative floor accelerations less the table's, ``−M⁻¹(C q̇ + f)``, into
     ``out[aoff:]``, at the floors' motion ``s[so:] = [q, q̇]`` from the committed state ``x``:
@@ -179,7 +179,7 @@ def _accelerations(n, s, so, x, alpha, prm, masses, cnom, zscale, out, aoff) -> 
         out[aoff + i] = (out[aoff + i] - csc * damp) / masses[i]
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def _derivative(n, s, x, ag, alpha, prm, masses, cnom, zscale, out, off) -> None:
     """``[q̇, q̈]`` at the floors' motion ``s = [q, q̇]`` (from ``x``) under table
     acceleration ``ag``, into ``out[off:]``."""
@@ -190,7 +190,7 @@ def _derivative(n, s, x, ag, alpha, prm, masses, cnom, zscale, out, off) -> None
         out[off + n + i] -= ag
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _process(par, idx, knom, fynom, zscale, masses, cnom, prm, w, x, a0, a1, out) -> None:
     """RK4 of the floors' motion over the step (``w``: the stage state, then its four
     slopes, flat), then each storey's EPP force at the new drift."""
@@ -221,14 +221,14 @@ def _process(par, idx, knom, fynom, zscale, masses, cnom, prm, w, x, a0, a1, out
         out[i] = x[i]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _measurement(par, idx, knom, fynom, zscale, masses, cnom, prm, x, out) -> None:
     n = idx[_N]
     alpha = _parameters(par, idx, knom, fynom, x, prm)
     _accelerations(n, x, 0, x, alpha, prm, masses, cnom, zscale, out, 0)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def process(a: UkfArrays, x: np.ndarray, a0: float, a1: float, out: np.ndarray) -> None:
     """The filter's process over one step from ``x`` to ``out``, the table acceleration going
     linearly from ``a0`` to ``a1``: one RK4 step, ``z`` clipped to the yield surface."""
@@ -236,13 +236,13 @@ def process(a: UkfArrays, x: np.ndarray, a0: float, a1: float, out: np.ndarray) 
              a0, a1, out)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def measurement(a: UkfArrays, x: np.ndarray, out: np.ndarray) -> None:
     """The absolute floor accelerations the filter expects in state ``x``."""
     _measurement(a.par, a.idx, a.knom, a.fynom, a.zscale, a.masses, a.cnom, a.prm, x, out)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _cholesky(a: np.ndarray, scale: float, out: np.ndarray) -> bool:
     """Lower Cholesky factor of ``scale · a`` into ``out``; False if not positive definite."""
     n = a.shape[0]
@@ -264,7 +264,7 @@ def _cholesky(a: np.ndarray, scale: float, out: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _sigma_points(a: UkfArrays, out: np.ndarray) -> bool:
     """Merwe's sigma points of ``(x, P)``: ``x``, ``x ± `` the columns of the Cholesky factor
     of ``(n + λ) P``; False if ``P`` is not positive definite even lifted."""
@@ -287,7 +287,7 @@ def _sigma_points(a: UkfArrays, out: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def ukf_predict(a: UkfArrays, a1: float) -> int:
     """Predict to the next step under table acceleration ``a1`` (from ``a.last``)."""
     x, p, sig, sigf = a.x, a.p, a.sig, a.sigf
@@ -317,7 +317,7 @@ def ukf_predict(a: UkfArrays, a1: float) -> int:
     return OK if _sigma_points(a, sigf) else NOT_FINITE
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def ukf_update(a: UkfArrays, y: np.ndarray) -> int:
     """Update with the measured absolute floor accelerations ``y`` (``sigf``: the prior's
     sigma points)."""
@@ -388,7 +388,7 @@ def ukf_update(a: UkfArrays, y: np.ndarray) -> int:
     return OK
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def ukf_step(a: UkfArrays, y: np.ndarray, table: float, first: bool) -> int:
     """One loop step: predict from the last step to this one under the measured table
     acceleration ``table`` (at the first step the state is at rest: the prior's sigma points
@@ -404,7 +404,7 @@ def ukf_step(a: UkfArrays, y: np.ndarray, table: float, first: bool) -> int:
     return ukf_update(a, y)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def estimates(a: UkfArrays, values: np.ndarray, variances: np.ndarray) -> None:
     """The estimated parameters (SI: stiffness, yield force per storey, then α) and the
     variances of their logarithms (≈ relative variances), in θ's order."""
@@ -490,7 +490,7 @@ def make_follower(settings: ModelUpdating, physical_n: int, numerical: list, b, 
         applied=np.full((n_steps, 3), np.nan))
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _follow(a: UkfArrays, f: Follower, b, slin, coef_a1: float) -> None:
     """Set the numerical buildings' storeys to nominal × (estimate / physical nominal),
     each factor within the bounds, from the estimates known to ``_SURE`` (the standard
@@ -536,7 +536,7 @@ def _follow(a: UkfArrays, f: Follower, b, slin, coef_a1: float) -> None:
     f.par[_AA] = fa
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def updating_step(k: int, meas: np.ndarray, a: UkfArrays, f: Follower, b, slin,
                   coef_a1: float) -> int:
     """The filter's step ``k`` on the lab's measurement buffer ``meas`` (floor
