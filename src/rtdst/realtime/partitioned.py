@@ -881,6 +881,7 @@ class PartitionedTest:
         self._entry = self._kernel.compile((typeof(0), typeof(meas), typeof(self._frame)))
         if self.ukf is not None:
             b, slin = self._frame_field("b"), self._frame_field("slin")
+            self._update_args = (self.ukf, self.follower, b, slin, self._a1)
             updating_step(0, meas, *_copied((self.ukf, self.follower, b, slin)), self._a1)
             self._update = updating_step.compile((typeof(0), typeof(meas), typeof(self.ukf),
                                                   typeof(self.follower), typeof(b),
@@ -898,8 +899,7 @@ class PartitionedTest:
         code = self._entry(k, m.buffer, self._frame)
         if self.ukf is not None and code == OK and self.updating_failed_at < 0:
             # after the step: the numerical buildings follow from the next step on
-            if self._update(k, m.buffer, self.ukf, self.follower, self._frame_field("b"),
-                            self._frame_field("slin"), self._a1) != OK:
+            if self._update(k, m.buffer, *self._update_args) != OK:
                 self.updating_failed_at = k
         if self.lab_shear is not None:
             self.lab_shear[k] = lab.storey_shear
