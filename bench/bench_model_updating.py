@@ -20,7 +20,9 @@ tracking benchmark's ±30 % grid) on Tianjin 0.3 g (first ``--grid-duration`` s)
 updating on: stable, and S2's error. Each case also runs the test with every S2 storey
 following S1's storey 1 (``twin = {S2 = [1, 1, 1, 1]}``: the same steel, and storey 1 the
 one that yields), and says when S1 and (in the truth) S2 first yield: S2 cannot follow a
-yield force S1 has not shown yet.
+yield force S1 has not shown yet. ``--realtime SECONDS``: El Centro 0.2 g's first seconds in
+real time with and without updating, each beside a busy loop of the same length (a shared
+machine's stalls are not the loop's).
 Targets (issue): S2 NRMS ≤ 3 % with updating; estimates within 5 %; ≤ 50 µs per step.
 The machine may be shared: the costs are CPU time of this process, quoted with its load.
 """
@@ -37,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import add_json_option, machine, write_json
+from _common import add_json_option, busy_loop_gaps, machine, write_json
 from rtdst.config import paper_config, with_overrides
 from rtdst.realtime.updating import make_ukf, ukf_step
 from rtdst.results.compare import compare_histories
@@ -86,8 +88,10 @@ def _yielded_storeys(ds, s1) -> list[int]:
     return [i for i in range(s1.n) if shear[i] >= s1.fy[i] * (1.0 + 0.5 * s1.alpha)]
 
 
-def _filter_cost(ds, cfg) -> float:
-    """CPU µs per step of the filter's compiled step alone, on the test's measurements."""
+def _filter_cost(ds, cfg) -> dict[str, float]:
+    """CPU µs per step of the filter's compiled step alone, on the test's measurements: the
+    mean over the record, and the least of its 1 s chunks (the least disturbed by a shared
+    machine)."""
     from rtdst.substructures.building import build_building
 
     s1 = build_building(cfg.buildings[0])
@@ -96,10 +100,14 @@ def _filter_cost(ds, cfg) -> float:
     a = make_ukf(s1.masses, s1.damping_matrix, s1.k1, s1.fy, s1.alpha,
                  1.0 / cfg.analysis.rate_hz, cfg.model_updating, _sensor_noise(cfg))
     ukf_step(a, y[0], float(table[0]), True)
-    start = time.process_time()
-    for k in range(1, table.size):
-        ukf_step(a, y[k], float(table[k]), False)
-    return 1e6 * (time.process_time() - start) / max(1, table.size - 1)
+    chunk = int(cfg.analysis.rate_hz)
+    chunks = []
+    for start in range(1, table.size - chunk, chunk):
+        t0 = time.process_time()
+        for k in range(start, start + chunk):
+            ukf_step(a, y[k], float(table[k]), False)
+        chunks.append(1e6 * (time.process_time() - t0) / chunk)
+    return {"mean": float(np.mean(chunks)), "least_1s": float(np.min(chunks))}
 
 
 def _config(name: str, settings: dict, duration: float):
@@ -145,8 +153,8 @@ def run_case(name: str, settings: dict, duration: float) -> dict[str, object]:
     print(f"{name}: S2 vs truth {s_on['worst']:.2f} % updated ({s_uni['worst']:.2f} % with "
           f"every S2 storey following S1's first), {s_off['worst']:.2f} % nominal; S1 "
           f"parameters worst {out['parameters']['worst_scored_pct']:.2f} % "
-          f"({', '.join(out['parameters']['scored'])}); filter {out['filter_step_us']:.1f} "
-          "µs/step")
+          f"({', '.join(out['parameters']['scored'])}); filter {out['filter_step_us']['mean']:.1f} "
+          f"µs/step (least 1 s: {out['filter_step_us']['least_1s']:.1f})")
     return out
 
 
@@ -188,6 +196,27 @@ def run_grid(settings: dict, duration: float) -> list[dict[str, object]]:
     return rows
 
 
+def run_realtime(settings: dict, seconds: float) -> dict[str, object]:
+    """El Centro 0.2 g's first ``seconds`` in real time (overruns counted, not stopped at),
+    with updating and without, each beside a busy loop of the same length just after."""
+    import json
+
+    out: dict[str, object] = {}
+    for label, on in (("updated", True), ("nominal", False)):
+        cfg = with_overrides(_config("elcentro-0.2", settings, seconds),
+                             {"model_updating.enabled": on, "test.max_overruns": 10**9})
+        ds = run_test(build(cfg), realtime=True)
+        timing = json.loads(ds.attrs["timing"])
+        out[label] = {"completed": bool(ds.attrs.get("completed", True)),
+                      "steps": int(ds["time"].size), "overruns": timing["overruns"],
+                      "compute_us": timing["compute_us"],
+                      "busy_loop": busy_loop_gaps(seconds)}
+        print(f"real time, {label}: {timing['overruns']} overruns of {ds['time'].size} "
+              f"steps, compute median {timing['compute_us']['median']:.1f} µs; busy loop "
+              f"{out[label]['busy_loop']['gaps_over_1ms']} stalls > 1 ms")
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_json_option(parser, "model_updating")
@@ -197,6 +226,8 @@ def main() -> None:
     parser.add_argument("--grid", action="store_true", help="also the table-dynamics grid")
     parser.add_argument("--grid-duration", type=float, default=12.0,
                         help="first this many s of Tianjin 0.3 g on the grid")
+    parser.add_argument("--realtime", type=float, default=0.0, metavar="SECONDS",
+                        help="also this many s in real time, with and without updating")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = parser.parse_args()
     settings = {k: tomllib.loads(f"v = {v}")["v"]
@@ -207,6 +238,8 @@ def main() -> None:
                                            for c in args.cases}}
     if args.grid:
         report["grid"] = run_grid(settings, args.grid_duration)
+    if args.realtime > 0:
+        report["realtime"] = run_realtime(settings, args.realtime)
     report["load_average_after"] = machine()["load_average"]
     write_json(report, args.json)
 
