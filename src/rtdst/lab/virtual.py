@@ -553,6 +553,13 @@ class VirtualLabFrame(structref.StructRefProxy):
 structref.define_proxy(VirtualLabFrame, VirtualLabFrameType, ["lab"])
 
 
+@njit(cache=True)
+def new_virtual_lab_frame(lab: VirtualLabArrays) -> VirtualLabFrame:
+    """A :class:`VirtualLabFrame` by a compiled constructor numba caches on disk (the one
+    behind ``VirtualLabFrame(...)`` compiles in every process, design §10.7)."""
+    return VirtualLabFrame(lab)
+
+
 @njit(cache=True, nogil=True)
 def _virtual_lab_step_frame(frame, cmd: float) -> int:
     """:func:`virtual_lab_step` on a :class:`VirtualLabFrame` (the call from Python)."""
@@ -612,7 +619,7 @@ class VirtualLab(Lab):
             raise LabError(f"virtual lab: setup has {setup.n_floors} floors, the specimen "
                            f"{sp.n}")
         self._buf = self._allocate(setup.dt)
-        self._frame = VirtualLabFrame(self._buf)
+        self._frame = new_virtual_lab_frame(self._buf)
         # the compiled entry for the frame's type: no per-call type dispatch (design §10.7)
         self._entry = _virtual_lab_step_frame.compile((typeof(self._frame), types.float64))
         self._shear = self._buf.sst[4, int(self._buf.par[_OFF]):]
@@ -732,7 +739,7 @@ class VirtualLab(Lab):
 
     def warmup(self) -> None:
         super().warmup()
-        frame = VirtualLabFrame(self._allocate(1e-3))
+        frame = new_virtual_lab_frame(self._allocate(1e-3))
         _virtual_lab_step_frame(frame, 0.0)
         _virtual_lab_step_frame(frame, 0.1)
         first_nonfinite(np.zeros(2))

@@ -314,6 +314,16 @@ class LoopFrame(structref.StructRefProxy):
 structref.define_proxy(LoopFrame, LoopFrameType, list(LOOP_FIELDS))
 
 
+@njit(cache=True)
+def new_loop_frame(par, coef, ug, g, soil, live, phys_m, phys_h, spec, b, slin, bstate, imp,
+                   comp, rec):
+    """A :class:`LoopFrame` of the bundles (in the order of :data:`LOOP_FIELDS`), by a
+    compiled constructor numba caches on disk: ``LoopFrame(...)`` from Python compiles one in
+    every process, seconds for this many arrays (design §10.7)."""
+    return LoopFrame(par, coef, ug, g, soil, live, phys_m, phys_h, spec, b, slin, bstate, imp,
+                     comp, rec)
+
+
 @njit(cache=True, nogil=True, inline="always")
 def _coupled_residual(k, coef, ug, live, kgrp, b, st, imp):
     """Residuals of the stabilised Newton at the trial ``(q, y_acc)`` into ``imp.zvec``;
@@ -758,7 +768,7 @@ class PartitionedTest:
             specimen=self.physical))
         #: the kernel's arguments after ``(k, meas)``, in the order of :data:`LOOP_FIELDS`
         self._bundles = (*bundles, self.compensator.arrays, self.rec)
-        self._frame = LoopFrame(*self._bundles)
+        self._frame = new_loop_frame(*self._bundles)
         kern = self.ss.kernels
         self._kernel = specialise(loop_step, soil_step=kern.step, soil_output=kern.output,
                                   soil_propagate=kern.propagate, soil_complete=kern.complete,
@@ -843,7 +853,7 @@ class PartitionedTest:
     def _warm_kernel(self) -> None:
         """Compile the loop kernel on copies of every array (no effect on the test)."""
         meas = np.zeros(2 * self.physical.n + 3)
-        self._kernel(0, meas, LoopFrame(*_copied(self._bundles)))
+        self._kernel(0, meas, new_loop_frame(*_copied(self._bundles)))
         # the compiled entry for exactly these argument types: a call skips numba's per-call
         # type dispatch (design §10.7)
         self._entry = self._kernel.compile((typeof(0), typeof(meas), typeof(self._frame)))
