@@ -43,13 +43,14 @@ import numba
 from numba import njit
 from numba.core.registry import CPUDispatcher
 
-import rtdst
 from rtdst.version import __version__
 
 log = logging.getLogger(__name__)
 
 #: the modification time every written file gets (numba's cache index checks the stamp)
 _STAMP = 1_000_000_000
+#: the specialisations compiled uncached (their note given): one built on them says nothing
+_UNCACHED: set[CPUDispatcher] = set()
 
 
 def kernel_dir() -> Path:
@@ -66,7 +67,7 @@ def kernel_dir() -> Path:
 def _package_digest() -> str:
     """A hash of every source file of rtdst (a template's callees live anywhere in it)."""
     h = hashlib.sha256()
-    root = Path(rtdst.__file__).parent
+    root = Path(__file__).resolve().parents[1]
     for path in sorted(root.rglob("*.py")):
         h.update(str(path.relative_to(root)).encode())
         h.update(path.read_bytes())
@@ -153,7 +154,9 @@ def _uncached(template: CPUDispatcher, kernels: dict[str, CPUDispatcher]) -> CPU
                               func.__closure__)
     copy.__qualname__, copy.__doc__ = func.__qualname__, func.__doc__
     options = {k: v for k, v in template.targetoptions.items() if k not in ("cache", "nopython")}
-    return njit(**options)(copy)
+    kernel = njit(**options)(copy)
+    _UNCACHED.add(kernel)
+    return kernel
 
 
 @functools.cache
@@ -168,9 +171,10 @@ def _specialised(template: CPUDispatcher, kernels: tuple[tuple[str, CPUDispatche
     unnamed = [f"{k} = {v.py_func.__module__}.{v.py_func.__qualname__}"
                for k, v in chosen.items() if addresses[k] is None]
     if unnamed:
-        log.warning("%s is compiled in this process, not cached: %s cannot be imported by "
-                    "module and name (define it at a module's top level; design §10.3)",
-                    func.__qualname__, ", ".join(unnamed))
+        if not any(v in _UNCACHED for v in chosen.values()):
+            log.warning("%s is compiled in this process, not cached: %s cannot be imported by "
+                        "module and name (define it at a module's top level; design §10.3)",
+                        func.__qualname__, ", ".join(unnamed))
         return _uncached(template, chosen)
     text = _source(template, addresses)
     h = hashlib.sha256(text.encode())
