@@ -17,8 +17,8 @@ from numba import njit
 from conftest import loop_allocations
 from rtdst.config import ConfigError, paper_config, with_overrides
 from rtdst.config.schema import Compensation
-from rtdst.lab import LabError, LabTimeout, VirtualLab
-from rtdst.lab.factory import specimen_for
+from rtdst.lab import LabError, LabTimeout, VirtualLab, lab_from_config
+from rtdst.lab.factory import specimen_for, table_limits
 from rtdst.realtime.compensation import (
     Compensator,
     CompensatorContext,
@@ -393,3 +393,55 @@ def test_a_stroke_limit_stop_ends_at_rest_inside_the_stroke():
     assert commands[-1] == 0.0 and abs(v[-1]) < 1e-12 and abs(x[-1]) < 1e-12
     np.testing.assert_allclose(ts["stop_displacement"].values, x[ts.sizes["time"]:],
                                atol=1e-12)
+
+
+class _SeamLab(VirtualLab):
+    """The virtual lab with its measurement overridden (unchanged): the loop then steps it
+    through the Python seam, not inside its compiled step."""
+
+    def measure(self):
+        return super().measure()
+
+
+def _steps_until_stopped(test: PartitionedTest) -> tuple[int, str]:
+    """Every step of an opened test, or up to the one that raised: (steps, the error)."""
+    for k in range(test.n_steps):
+        try:
+            test.step(k)
+        except (LabError, FloatingPointError) as exc:
+            return k, f"{type(exc).__name__}: {exc}"
+    return test.n_steps, ""
+
+
+@pytest.mark.parametrize(("lab_kind", "overrides"), [
+    ("virtual", {"test.compensation.method": "model",
+                 "test.table_model": {"delay": 0.010, "poles": [[20.0, 0.7]]}}),
+    ("ideal", {"test.coupling": "paper"}),
+    ("virtual", {"ground_motion.pga_g": 0.3, "test.limits.acceleration": 1.0})],
+    ids=["virtual-model", "ideal-paper", "limit"])
+def test_the_whole_step_compiled_records_what_the_python_seam_records(lab_kind, overrides):
+    """An in-process lab is stepped inside the loop's compiled step (design §10.7), a lab
+    that changes its measurement through the Python seam. The same test both ways: every
+    record equal exactly (the same kernels on the same numbers), and a command beyond the
+    table's limit stops both at the same step with the same error."""
+    cfg = with_overrides(paper_config(), {**SMALL, "ground_motion.duration": 3.0,
+                                          "test.lab": lab_kind, **overrides})
+    model = build(cfg)
+    exc = excitation_for(model)
+    runs = []
+    for seam in (False, True):
+        lab = lab_from_config(cfg, model.building("S1"))
+        if seam:
+            lab.__class__ = _SeamLab
+        test = PartitionedTest(model, exc, lab, coupling=cfg.test.coupling,
+                               compensation=cfg.test.compensation,
+                               table_model=cfg.test.table_model, limits=table_limits(cfg))
+        test.open()
+        assert (test._lab_frame is None) == seam
+        runs.append((_steps_until_stopped(test), test.rec, test.lab_shear, test.table_truth))
+        test.close()
+    (done, error), *records = runs[0]
+    assert runs[1][0] == (done, error)
+    assert ("acceleration limit" in error) == ("test.limits.acceleration" in overrides), error
+    for compiled, seam in zip(records, runs[1][1:], strict=True):
+        np.testing.assert_array_equal(compiled[:done], seam[:done])

@@ -267,6 +267,13 @@ class Lab(ABC):
         §2.7)."""
         return False
 
+    @property
+    def in_process(self) -> bool:
+        """Whether the loop may command and measure this lab inside its own compiled step
+        (an emulation in this process, design §10.7); else through :meth:`command` and
+        :meth:`measure`."""
+        return False
+
     def set_rocking(self, acceleration: float) -> None:
         """Rocking acceleration φ̈ for the next command (only where :attr:`applies_rocking`)."""
         raise LabError(f"{self.name}: this lab cannot apply rocking (horizontal table only)")

@@ -700,7 +700,7 @@ class VirtualLab(Lab):
         buf = self._buf
         code = self._entry(self._frame, table_acceleration)
         if code != status.OK:
-            raise LabError(f"virtual lab, the specimen at step {step}: {status.describe(code)}")
+            raise self.failure(step, code)
         self.iterations = int(buf.sc[_ITER])
         self._meas.step = step
         self.truth.step = step
@@ -708,7 +708,22 @@ class VirtualLab(Lab):
     def measure(self) -> Measurement:
         return self._meas
 
+    @staticmethod
+    def failure(step: int, code: int) -> LabError:
+        """The error of a step at which the specimen's integration failed with ``code``."""
+        return LabError(f"virtual lab, the specimen at step {step}: {status.describe(code)}")
+
     # ------------------------------------------------------------------ extras
+    @property
+    def in_process(self) -> bool:
+        """Whether a compiled loop may step this lab itself (:attr:`kernel_args`,
+        :func:`virtual_lab_step`, :attr:`controller_args`) as :meth:`command` and
+        :meth:`measure` would: not where a subclass changes how it is commanded, measured
+        or reports its storey shears."""
+        cls = type(self)
+        return all(getattr(cls, name) is getattr(VirtualLab, name)
+                   for name in ("command", "_command", "measure", "set_rocking", "storey_shear"))
+
     @property
     def storey_shear(self) -> np.ndarray:
         """Storey spring shears of the last step (N, view)."""

@@ -47,8 +47,16 @@ from rtdst.branch.model import SystemModel
 from rtdst.config.schema import Compensation
 from rtdst.host.memory import prefaulted
 from rtdst.interrupts import check_stop, interruptible
-from rtdst.lab.base import Lab, LabSetup, TableLimits, validate_measurement
+from rtdst.lab.base import (
+    Lab,
+    LabSetup,
+    TableLimits,
+    first_nonfinite,
+    limit_check,
+    validate_measurement,
+)
 from rtdst.lab.stopping import LabStop
+from rtdst.lab.virtual import ROCK_SLOT, virtual_lab_step
 from rtdst.motion import Excitation
 from rtdst.realtime.compensation import Compensator, CompensatorContext, build_compensator
 from rtdst.realtime.compensation.none import passthrough_kernel
@@ -656,6 +664,69 @@ def loop_step(k, meas, frame):
     return OK if finite else NOT_FINITE
 
 
+#: the in-process lab's bundle of the whole step, in the order of :class:`LabFrame`'s fields
+LAB_FIELDS = ("lab", "limits", "ref", "par", "stage", "shear", "shear_rec", "truth_rec")
+# slots of LabFrame.par: loop step, the lab applies the rocking
+_L_DT, _L_EXACT = range(2)
+#: where :func:`whole_step` stopped (``LabFrame.stage[0]``): the command's check, the lab's
+#: step, the measurement's check, the loop kernel
+AT_COMMAND, AT_LAB, AT_MEASUREMENT, AT_LOOP = range(1, 5)
+
+
+@structref.register
+class LabFrameType(types.StructRef):
+    """numba type of a :class:`LabFrame`."""
+
+
+class LabFrame(structref.StructRefProxy):
+    """What the whole step needs of an in-process lab (fields :data:`LAB_FIELDS`): its kernel
+    arrays, limits and reference motion (:attr:`~rtdst.lab.virtual.VirtualLab.controller_args`),
+    ``par`` (loop step, rocking applied), ``stage`` where the step stopped, its storey shears
+    and the records of them and of the true table acceleration."""
+
+
+structref.define_proxy(LabFrame, LabFrameType, list(LAB_FIELDS))
+
+
+@njit(cache=True)
+def new_lab_frame(lab, limits, ref, par, stage, shear, shear_rec, truth_rec):
+    """A :class:`LabFrame` by a compiled constructor numba caches (as :func:`new_loop_frame`)."""
+    return LabFrame(lab, limits, ref, par, stage, shear, shear_rec, truth_rec)
+
+
+@njit(cache=True, nogil=True)
+def whole_step(k, frame, lab):
+    """One loop step with an in-process lab, one compiled call: the command (and rocking)
+    checked and sent as :meth:`Lab.command <rtdst.lab.base.Lab.command>` does, the lab's
+    step, the measurement checked, :func:`loop_step`, the lab's storey shears and true table
+    acceleration recorded. Returns a status code, ``lab.stage[0]`` where it was returned."""
+    cmd = frame.live.cmd
+    arrays = lab.lab
+    c = cmd[0]
+    if lab.par[_L_EXACT] != 0.0:
+        arrays.sc[ROCK_SLOT] = cmd[2]
+    lab.stage[0] = AT_COMMAND
+    if not np.isfinite(c):
+        return NOT_FINITE
+    code = limit_check(lab.limits, lab.ref, c, lab.par[_L_DT], k == 0)
+    if code != OK:
+        return code
+    lab.stage[0] = AT_LAB
+    code = virtual_lab_step(arrays, c)
+    if code != OK:
+        return code
+    meas = arrays.meas
+    lab.stage[0] = AT_MEASUREMENT
+    if first_nonfinite(meas) >= 0:
+        return NOT_FINITE
+    lab.stage[0] = AT_LOOP
+    code = loop_step(k, meas, frame)
+    shear, rec = lab.shear, lab.shear_rec
+    for i in range(shear.size):
+        rec[k, i] = shear[i]
+    lab.truth_rec[k] = arrays.truth[frame.phys_m.size]  # the table's true acceleration
+    return code
+
 
 @dataclass
 class Columns:
@@ -773,6 +844,9 @@ class PartitionedTest:
         self._kernel = specialise(loop_step, soil_step=kern.step, soil_output=kern.output,
                                   soil_propagate=kern.propagate, soil_complete=kern.complete,
                                   compensate=self.compensator.kernel)
+        #: the whole step compiled, for a lab the loop steps itself (design §10.7), else None
+        self._whole = specialise(whole_step, loop_step=self._kernel) if lab.in_process else None
+        self._lab_frame: LabFrame | None = None
         self.setup = LabSetup(dt, self.physical.n, self.n_steps, limits or TableLimits(),
                               self.physical.name)
         #: the safe stop, its plan buffer allocated now (design §9.4)
@@ -846,6 +920,8 @@ class PartitionedTest:
             self.lab_shear = prefaulted(self.n_steps, self.physical.n)
         if hasattr(self.lab, "truth"):
             self.table_truth = prefaulted(self.n_steps)
+        if self._whole is not None:
+            interruptible(self._warm_whole)
         first = float(self.excitation.platform[0, int(self.par[_PHYS])])
         self._live.cmd[:] = (first, first, 0.0, 0.0)
         self.rec[0, _DESIRED] = first
@@ -858,9 +934,26 @@ class PartitionedTest:
         # type dispatch (design §10.7)
         self._entry = self._kernel.compile((typeof(0), typeof(meas), typeof(self._frame)))
 
+    def _warm_whole(self) -> None:
+        """The whole step's frame on the open lab's arrays, its compiled entry (no call)."""
+        arrays, limits, ref, shear = self.lab.controller_args
+        par = np.array([self.dt, float(self.exact_rocking)])
+        self._lab_stage = np.zeros(1, np.int64)
+        self._lab_frame = new_lab_frame(arrays, limits, ref, par, self._lab_stage, shear,
+                                        self.lab_shear, self.table_truth)
+        self._whole_entry = self._whole.compile(
+            (typeof(0), typeof(self._frame), typeof(self._lab_frame)))
+
     def step(self, k: int) -> None:
-        """One loop step (paper §3.4); raises on a bad measurement or a failed step."""
+        """One loop step (paper §3.4); raises on a bad measurement or a failed step. With an
+        in-process lab, one compiled call (:func:`whole_step`)."""
         lab = self.lab
+        if self._lab_frame is not None:
+            code = self._whole_entry(k, self._frame, self._lab_frame)
+            if code == OK:
+                lab.advanced_to(k)
+                return
+            self._whole_failed(k, code)
         cmd = self._live.cmd
         if self.exact_rocking:
             lab.set_rocking(cmd[2])
@@ -873,8 +966,23 @@ class PartitionedTest:
         if self.table_truth is not None:
             self.table_truth[k] = lab.truth.buffer[self.physical.n]
         if code != OK:
-            raise FloatingPointError(f"step {k} (t = {k * self.dt:.4f} s), numerical "
-                                     f"buildings: {describe(code)}")
+            raise self._failure(k, code)
+
+    def _failure(self, k: int, code: int) -> FloatingPointError:
+        return FloatingPointError(f"step {k} (t = {k * self.dt:.4f} s), numerical buildings: "
+                                  f"{describe(code)}")
+
+    def _whole_failed(self, k: int, code: int) -> None:
+        """Raise what the Python seam raises where :func:`whole_step` stopped with ``code``."""
+        lab, stage = self.lab, int(self._lab_stage[0])
+        if stage == AT_COMMAND:  # nothing was sent: the same check on the same reference
+            lab.command(k, float(self._live.cmd[0]))  # raises
+        if stage == AT_LAB:
+            raise lab.failure(k, code)
+        lab.advanced_to(k)
+        if stage == AT_MEASUREMENT:
+            validate_measurement(lab.measure(), k)
+        raise self._failure(k, code)
 
     @property
     def last_command(self) -> float:
