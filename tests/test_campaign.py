@@ -51,11 +51,11 @@ def _mtimes(root: Path) -> dict[str, int]:
     return {str(p.relative_to(root)): p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()}
 
 
-def _perturbed_test(model, *, realtime: bool = False, progress=None):
+def _perturbed_test(model, motion=None, *, realtime: bool = False, progress=None):
     """Stand-in for the real-time test: the simulation with S1's responses 5 % larger."""
     if model.config.ground_motion.pga_g > 0.1:
         raise ValueError("virtual lab lost the table")
-    ds = workflow.simulate(model).copy()
+    ds = workflow.simulate(model, motion).copy()
     for name in ("S1_displacement", "S1_acceleration", "S1_shear"):
         ds[name] = ds[name] * 1.05
     return ds
@@ -353,15 +353,16 @@ def test_a_failing_case_does_not_stop_the_other(tmp_path: Path,
     summary = json.loads((out / "campaign.json").read_text())
     assert [c["status"] for c in summary["cases"]] == ["done", "failed"]
 
-    monkeypatch.setattr(workflow, "run_test", lambda model, **kw: workflow.simulate(model))
+    monkeypatch.setattr(workflow, "run_test",
+                        lambda model, motion=None, **kw: workflow.simulate(model, motion))
     again = run_campaign(campaign, out, processes=False)
     assert again.ran == ["elcentro-0.2g"] and again.failed == []
 
 
 def test_a_test_that_stopped_early_fails_its_case_but_is_kept(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
-    def stopped(model, *, realtime: bool = False, progress=None):
-        ds = workflow.simulate(model)
+    def stopped(model, motion=None, *, realtime: bool = False, progress=None):
+        ds = workflow.simulate(model, motion)
         ds.attrs.update(completed=0, stopped_because="non-finite soil state at step 100")
         return ds
 

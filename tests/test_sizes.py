@@ -81,3 +81,31 @@ def test_the_command_line_refuses_with_one_line():
     assert result.exit_code == 2 and "soil.element_size" in result.output
     assert result.exception is None or isinstance(result.exception, SystemExit)
     assert available_bytes() > 0
+
+
+def test_a_run_reads_its_record_once(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """``rtdst simulate`` reads the configured record once: the size check and the excitation
+    share it (a record file is read, decoded and parsed each time); so does
+    :func:`~rtdst.workflow.excitation_for` alone (it checks the raw record, then prepares it)."""
+    import rtdst.motion.processing
+    import rtdst.workflow
+
+    reads: list[str] = []
+
+    def counting(name, *args, **kwargs):
+        reads.append(str(name))
+        return load(name, *args, **kwargs)
+
+    load = rtdst.workflow.load_record
+    monkeypatch.setattr(rtdst.workflow, "load_record", counting)
+    monkeypatch.setattr(rtdst.motion.processing, "load_record", counting)
+    path = tmp_path / "r.txt"
+    np.savetxt(path, np.column_stack([0.01 * np.arange(200), 0.05 * np.sin(np.arange(200) / 7)]))
+    result = CliRunner().invoke(app, ["simulate", "--set", "soil.kind=rigid", "--set",
+                                      "analysis.rate_hz=256", "--record", str(path)])
+    assert result.exit_code == 0, result.output
+    assert reads == [str(path)]
+    cfg = with_overrides(paper_config(), {"soil.kind": "rigid", "ground_motion.record": str(path)})
+    reads.clear()
+    exc = rtdst.workflow.excitation_for(rtdst.workflow.build(cfg))
+    assert reads == [str(path)] and exc.platform.shape[0] == exc.time.size > 1000

@@ -42,37 +42,46 @@ from rtdst.realtime.results import result_of_test
 from rtdst.results import to_dataset
 from rtdst.solvers import simulate_monolithic
 
-__all__ = ["build", "check_run_size", "excitation_for", "run_test", "simulate"]
+__all__ = ["build", "check_run_size", "configured_record", "excitation_for", "run_test",
+           "simulate"]
+
+
+def configured_record(cfg: SystemConfig, base_dir: Path | None = None) -> Record:
+    """The record of ``[ground_motion]`` as loaded (before scaling and resampling)."""
+    gm = cfg.ground_motion
+    return load_record(gm.record, base_dir=base_dir, units=gm.units, dt=gm.record_dt)
 
 
 def check_run_size(cfg: SystemConfig, base_dir: Path | None = None, order: str = "reduced",
-                   test: bool = False, available: int | None = None) -> list[str]:
-    """Every size check of a run before it starts; returns warnings (to show the user)."""
+                   test: bool = False, available: int | None = None,
+                   loaded: Record | None = None) -> list[str]:
+    """Every size check of a run before it starts; returns warnings (to show the user).
+    ``loaded``: the :func:`configured_record` when the caller has it (not read again)."""
     free = available_bytes() if available is None else available
     check_soil_size(cfg, order, free)
-    gm = cfg.ground_motion
-    rec = load_record(gm.record, base_dir=base_dir, units=gm.units, dt=gm.record_dt)
+    rec = loaded if loaded is not None else configured_record(cfg, base_dir)
     check_steps(cfg, rec.duration, test, free)
     return [*plausibility_warnings(cfg, test), *record_warnings(rec.name, rec.dt, rec.duration),
             *record_fit_warnings(cfg, rec.name, rec.dt, rec.duration, rec.pga)]
 
 
 def excitation_for(model: SystemModel, motion: Record | None = None,
-                   base_dir: Path | None = None) -> Excitation:
+                   base_dir: Path | None = None, loaded: Record | None = None) -> Excitation:
     """The excitation of ``model``: the configured record (or ``motion``) at the analysis step.
 
     A ``Record`` given here is used as it is (no PGA scaling): resampled to the analysis step
     and trimmed to the configured duration. The run's size is checked before the record is
-    resampled (:func:`rtdst.config.sizes.check_steps`, design §9.6).
+    resampled (:func:`rtdst.config.sizes.check_steps`, design §9.6). ``loaded``: the
+    :func:`configured_record` when the caller has it (the record is then not read again).
     """
     cfg = model.config
     gm = cfg.ground_motion
     if motion is None:
-        raw = load_record(gm.record, base_dir=base_dir, units=gm.units, dt=gm.record_dt)
+        raw = loaded if loaded is not None else configured_record(cfg, base_dir)
         check_steps(cfg, raw.duration, test=False)
         for text in record_warnings(raw.name, raw.dt, raw.duration):
             warnings.warn(text, stacklevel=2)
-        record = prepare(gm, model.dt, base_dir)
+        record = prepare(gm, model.dt, base_dir, loaded=raw)
     else:
         record = resample(motion, model.dt)
         if gm.duration is not None:

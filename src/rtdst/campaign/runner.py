@@ -155,7 +155,8 @@ def run_case(case: Case, case_dir: str) -> dict[str, Any]:
 def _execute(case: Case, directory: Path, record: dict[str, Any]) -> None:
     """Simulation, rigid-base simulation, then test; peaks land in ``record`` as they come."""
     model = workflow.build(case.config)
-    simulation = workflow.simulate(model)
+    excitation = workflow.excitation_for(model)  # the record read once, for both runs
+    simulation = workflow.simulate(model, excitation)
     _save(simulation, directory / SIMULATION_FILE)
     record["peaks"]["simulation"] = peaks(simulation)
     if case.rigid_config is not None:
@@ -163,7 +164,7 @@ def _execute(case: Case, directory: Path, record: dict[str, Any]) -> None:
         _save(rigid, directory / RIGID_FILE)
         record["peaks"]["rigid"] = peaks(rigid)
     if case.test:
-        test = workflow.run_test(model, realtime=False)
+        test = workflow.run_test(model, excitation, realtime=False)
         _save(test, directory / TEST_FILE)
         record["peaks"]["test"] = peaks(test)
         record["comparison"] = compare(test, simulation)

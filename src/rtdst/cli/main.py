@@ -291,7 +291,7 @@ def simulate(
 ) -> None:
     """Monolithic numerical simulation of the coupled system (paper §4.2)."""
     from rtdst.results import export_mat, peaks, save, write_summary
-    from rtdst.workflow import build, check_run_size, excitation_for
+    from rtdst.workflow import build, check_run_size, configured_record, excitation_for
     from rtdst.workflow import simulate as run_simulation
 
     cfg = load(config, _option_overrides(record=record, pga=_pga(pga), duration=duration,
@@ -299,10 +299,13 @@ def simulate(
     check_outputs({"--out": out, "--summary": summary, "--mat": mat},
                    _record_inputs(cfg, config), force, _RUN_SUFFIXES)
     base_dir = None if config is None else config.parent
-    _warn(check_run_size(cfg, base_dir, "full" if full_order else "reduced", test=False))
+    raw = configured_record(cfg, base_dir)
+    _warn(check_run_size(cfg, base_dir, "full" if full_order else "reduced", test=False,
+                         loaded=raw))
     with _progress() as progress:
         model = build(cfg, "full" if full_order else "reduced", progress)
-        ds = run_simulation(model, excitation_for(model, base_dir=base_dir), progress)
+        ds = run_simulation(model, excitation_for(model, base_dir=base_dir, loaded=raw),
+                            progress)
     result = peaks(ds)
     order = ds.attrs.get("soil_order", "")
     console.print(_peaks_table(result, f"peaks — {ds.attrs.get('record', '')} "
@@ -372,7 +375,7 @@ def run_test_command(
     signal), 4 when the lab failed or stopped answering; the file is written either way.
     """
     from rtdst.results import attr_flag, export_mat, save
-    from rtdst.workflow import build, check_run_size, excitation_for, run_test
+    from rtdst.workflow import build, check_run_size, configured_record, excitation_for, run_test
     from rtdst.workflow import simulate as run_simulation
 
     base_dir = None if config is None else config.parent
@@ -382,10 +385,11 @@ def run_test_command(
                                               rate=rate, lab=lab, coupling=coupling), set_)
         check_outputs({"--out": out, "--summary": summary, "--mat": mat},
                        _record_inputs(cfg, config), force, _RUN_SUFFIXES)
-        _warn(check_run_size(cfg, base_dir, "reduced", test=True))
+        raw = configured_record(cfg, base_dir)
+        _warn(check_run_size(cfg, base_dir, "reduced", test=True, loaded=raw))
         with _progress() as progress:
             model = build(cfg, "reduced", progress)
-            exc = excitation_for(model, base_dir=base_dir)
+            exc = excitation_for(model, base_dir=base_dir, loaded=raw)
             return cfg, model, exc, run_simulation(model, exc, progress)
 
     cfg, model, exc, sim = interrupts.interruptible(prepare)  # a stop ends it within 20 ms

@@ -74,16 +74,18 @@ def trimmed(rec: Record, duration: float) -> Record:
 
 
 def prepare(cfg_ground_motion: GroundMotion, dt: float,
-            base_dir: str | Path | None = None) -> Record:
+            base_dir: str | Path | None = None, loaded: Record | None = None) -> Record:
     """The record of ``[ground_motion]`` ready for a run at step ``dt`` (design §2.6).
 
     Order: load → scale to ``pga_g`` (unless ``"record"``) → time scale ``time_scale`` →
     resample to ``dt`` → trim to ``duration`` (if given; in the time-scaled time). The PGA is
     set on the recorded samples, so the resampled record's PGA can be a little lower when the
-    new samples miss the recorded peak.
+    new samples miss the recorded peak. ``loaded``: that record as already loaded (it is then
+    not read again).
     """
     gm = cfg_ground_motion
-    rec = load_record(gm.record, base_dir=base_dir, units=gm.units, dt=gm.record_dt)
+    rec = loaded if loaded is not None else load_record(
+        gm.record, base_dir=base_dir, units=gm.units, dt=gm.record_dt)
     if gm.scale_to_pga_g is not None:
         rec = scale_to_pga(rec, gm.scale_to_pga_g)
     if gm.time_scale != 1.0:
