@@ -30,6 +30,7 @@ from rtdst.branch.section import SECTION_MODES, SoilModes, mode_section
 from rtdst.config import paper_config, with_overrides
 from rtdst.motion import G
 from rtdst.report import PAPER_CASES, build_report, load_runs, paper_case
+from rtdst.report.build import figure_processes
 from rtdst.report.figures import plot_soil_modes
 from rtdst.report.paper_values import record_key
 from rtdst.results import peaks, save, tracking_delay
@@ -448,3 +449,21 @@ def test_case_without_case_json_is_incomplete(built: SimpleNamespace, tmp_path: 
     assert case.status == "incomplete" and "no case.json" in case.error
     assert case.id == "running" and case.record == "elcentro" and case.simulation is not None
     assert case.paper is paper_case("elcentro", 0.07)        # PGA read from the file
+
+
+def test_figures_drawn_in_worker_processes_are_those_drawn_here(built: SimpleNamespace
+                                                                  ) -> None:
+    """The cases' figures drawn in two worker processes (as for the paper's seven cases)
+    are byte for byte those drawn in this process, and the page is the same but for the
+    time it was made; one process per two cases, at most one per core."""
+    out = built.out.parent / "out-parallel"  # beside the first: the same links to the runs
+    html = build_report(built.runs, out, built.cfg, processes=2).read_text(encoding="utf-8")
+    here = sorted(p.name for p in (built.out / "figures").iterdir())
+    assert sorted(p.name for p in (out / "figures").iterdir()) == here and len(here) > 8
+    for name in here:
+        assert (out / "figures" / name).read_bytes() == (built.out / "figures" / name
+                                                          ).read_bytes(), name
+    made = re.compile(r"\d{4}-\d\d-\d\d \d\d:\d\d UTC")
+    assert made.sub("", html) == made.sub("", built.html)
+    assert [figure_processes(n, cores=2) for n in (1, 2, 3, 7)] == [1, 1, 1, 2]
+    assert figure_processes(7, cores=1) == 1 and figure_processes(12, cores=8) == 6

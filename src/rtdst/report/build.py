@@ -12,9 +12,11 @@ directory beside (or inside) the report when moving it.
 
 from __future__ import annotations
 
+import multiprocessing
 import platform
 import re
 from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
 from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
@@ -25,7 +27,7 @@ from rtdst.motion.record import Record
 from rtdst.report import figures
 from rtdst.report.html import FigureEntry, ReportContent, write_index
 from rtdst.report.paper_values import record_label
-from rtdst.report.runs import CaseRun, load_runs
+from rtdst.report.runs import CaseRun, load_case, load_runs
 from rtdst.report.summary import (
     CaseSummary,
     summarise,
@@ -122,6 +124,20 @@ def _case_figures(item: CaseSummary, fig_dir: Path) -> list[FigureEntry]:
     return entries
 
 
+def _figures_of_case(directory: Path, fig_dir: Path) -> list[FigureEntry]:
+    """The figures of the case in ``directory``, read from its files (in a worker process)."""
+    return _case_figures(summarise(load_case(directory)), fig_dir)
+
+
+def figure_processes(n_cases: int, cores: int | None = None) -> int:
+    """Processes that draw the cases' figures: one per two cases with a simulation, at most
+    one per core. A process costs about one case's figures to start (it imports matplotlib,
+    xarray and rtdst), so fewer cases are drawn here."""
+    from rtdst.campaign.runner import usable_cores
+
+    return max(1, min(usable_cores() if cores is None else cores, n_cases // 2))
+
+
 def soil_modes(cases: list[CaseRun], cfg: SystemConfig | None) -> SoilModes | None:
     """The soil modes of ``cfg`` as the runs' files hold them (a case whose reduction is the
     same); the reduction cache only for a system no case ran (design §10.8)."""
@@ -141,13 +157,36 @@ def soil_modes(cases: list[CaseRun], cfg: SystemConfig | None) -> SoilModes | No
     return SoilModes.of(cached_reduction(cfg))
 
 
-def build_report(runs_dir: Path, out_dir: Path, cfg: SystemConfig | None = None) -> Path:
+def _report_figures(cases: list[CaseRun], modes: SoilModes | None,
+                    fig_dir: Path) -> list[FigureEntry]:
+    """The figures of the whole programme: the records used and the soil modes."""
+    shown: list[FigureEntry] = []
+    records = used_records(cases)
+    if records:
+        shown.append(FigureEntry(figures.plot_record_histories(records,
+                                                               fig_dir / "records_history.png"),
+                                 "Input accelerations of the records used (cf. paper Fig. 9)."))
+        shown.append(FigureEntry(figures.plot_record_spectra(records,
+                                                             fig_dir / "records_spectrum.png"),
+                                 "Fourier amplitude spectra of the records used "
+                                 "(cf. paper Fig. 10)."))
+    if modes is not None and modes.section is not None:
+        shown.append(FigureEntry(figures.plot_soil_modes(modes, fig_dir / "soil_modes.png"),
+                                 "The soil modes of largest x-mass participation, "
+                                 "deformed mesh."))
+    return shown
+
+
+def build_report(runs_dir: Path, out_dir: Path, cfg: SystemConfig | None = None,
+                 processes: int | None = None) -> Path:
     """Build the report of the runs under ``runs_dir`` in ``out_dir``; returns index.html.
 
     ``cfg`` is the system described on the page and whose soil modes are drawn; by default
     the configuration of the first case with results. Cases that failed are listed with
     their error; cases without a test are shown as simulations. A folder without a case is
-    refused (``FileNotFoundError``), not reported empty.
+    refused (``FileNotFoundError``), not reported empty. Drawing is most of the time: the
+    cases' figures are drawn in ``processes`` worker processes (default
+    :func:`figure_processes`; 1: all here) while this one draws the others.
     """
     runs_dir, out_dir = Path(runs_dir), Path(out_dir)
     cases = load_runs(runs_dir)
@@ -165,24 +204,23 @@ def build_report(runs_dir: Path, out_dir: Path, cfg: SystemConfig | None = None)
     modes = soil_modes(cases, cfg)
     data_files = [write_summary_csv(summaries, out_dir / "summary.csv"),
                   write_summary_json(summary_data(summaries), out_dir / "summary.json")]
-    shown: list[FigureEntry] = []
-    records = used_records(cases)
-    if records:
-        shown.append(FigureEntry(figures.plot_record_histories(records,
-                                                               fig_dir / "records_history.png"),
-                                 "Input accelerations of the records used (cf. paper Fig. 9)."))
-        shown.append(FigureEntry(figures.plot_record_spectra(records,
-                                                             fig_dir / "records_spectrum.png"),
-                                 "Fourier amplitude spectra of the records used "
-                                 "(cf. paper Fig. 10)."))
-    if modes is not None and modes.section is not None:
-        shown.append(FigureEntry(figures.plot_soil_modes(modes, fig_dir / "soil_modes.png"),
-                                 "The soil modes of largest x-mass participation, "
-                                 "deformed mesh."))
+    drawn = [s for s in summaries if s.case.simulation is not None]
+    workers = figure_processes(len(drawn)) if processes is None else max(1, processes)
+    pool = None if workers == 1 else ProcessPoolExecutor(
+        min(workers, len(drawn)), mp_context=multiprocessing.get_context("spawn"))
+    try:
+        pending = {} if pool is None else {
+            s.case.id: pool.submit(_figures_of_case, s.case.directory, fig_dir) for s in drawn}
+        shown = _report_figures(cases, modes, fig_dir)  # meanwhile, here
+        case_figures = {s.case.id: pending[s.case.id].result() if s.case.id in pending
+                        else _case_figures(s, fig_dir) for s in summaries}
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     content = ReportContent(
         title=f"rtdst report: {cfg.title if cfg is not None else runs_dir.name}",
         cfg=cfg, cfg_origin=origin, modes=modes, summaries=summaries, figures=shown,
-        case_figures={s.case.id: _case_figures(s, fig_dir) for s in summaries},
+        case_figures=case_figures,
         data_files=data_files, versions=versions(cases),
         generated=datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
         notes=[f"Runs read from {runs_dir}: {len(cases)} case(s)"
