@@ -453,9 +453,9 @@ def test_case_without_case_json_is_incomplete(built: SimpleNamespace, tmp_path: 
 
 def test_figures_drawn_in_worker_processes_are_those_drawn_here(built: SimpleNamespace
                                                                   ) -> None:
-    """The cases' figures drawn in two worker processes (as for the paper's seven cases)
-    are byte for byte those drawn in this process, and the page is the same but for the
-    time it was made; one process per two cases, at most one per core."""
+    """The cases' figures drawn in two worker processes (as the command line does for the
+    paper's seven cases) are byte for byte those drawn in this process, and the page is the
+    same but for the time it was made; one process per two cases, at most one per core."""
     out = built.out.parent / "out-parallel"  # beside the first: the same links to the runs
     html = build_report(built.runs, out, built.cfg, processes=2).read_text(encoding="utf-8")
     here = sorted(p.name for p in (built.out / "figures").iterdir())

@@ -621,7 +621,7 @@ def report(
 
     if not runs.is_dir():
         fail(f"{runs} is not a folder of runs")
-    index = build_report(runs, _output_folder("--out", out))
+    index = build_report(runs, _output_folder("--out", out), processes=None)
     console.print(f"wrote {index}")
 
 
@@ -649,7 +649,7 @@ def paper(
     result = _run_campaign_with_progress(programme, _output_folder("--out", folder / "runs"),
                                          scheduler, workers)
     _campaign_outcome(result)
-    index = build_report(folder / "runs", folder)
+    index = build_report(folder / "runs", folder, processes=None)
     console.print(f"wrote {index} — open it in a browser")
     if result.failed:
         raise typer.Exit(exitcodes.CASES_FAILED)

@@ -178,15 +178,17 @@ def _report_figures(cases: list[CaseRun], modes: SoilModes | None,
 
 
 def build_report(runs_dir: Path, out_dir: Path, cfg: SystemConfig | None = None,
-                 processes: int | None = None) -> Path:
+                 processes: int | None = 1) -> Path:
     """Build the report of the runs under ``runs_dir`` in ``out_dir``; returns index.html.
 
     ``cfg`` is the system described on the page and whose soil modes are drawn; by default
     the configuration of the first case with results. Cases that failed are listed with
     their error; cases without a test are shown as simulations. A folder without a case is
-    refused (``FileNotFoundError``), not reported empty. Drawing is most of the time: the
-    cases' figures are drawn in ``processes`` worker processes (default
-    :func:`figure_processes`; 1: all here) while this one draws the others.
+    refused (``FileNotFoundError``), not reported empty. Drawing is most of the time: with
+    ``processes`` > 1 (``None``: :func:`figure_processes`) the cases' figures are drawn in
+    that many worker processes while this one draws the others. The workers are spawned, so
+    a script that asks for them calls this under ``if __name__ == "__main__":`` (as for a
+    local dask cluster); the command line does.
     """
     runs_dir, out_dir = Path(runs_dir), Path(out_dir)
     cases = load_runs(runs_dir)
