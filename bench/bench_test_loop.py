@@ -1,8 +1,8 @@
 """Benchmark the real-time test loop: per-step compute, real-time runs, capacity.
 
-    .venv/bin/python bench/bench_test_loop.py [--json PATH | --no-json]
+    .venv/bin/python bench/bench_test_loop.py [--json PATH | --no-json] [--key NAME]
         [--duration 31.2] [--rates 1024 2048 4096] [--modes 60 200 500 1000 2000]
-        [--rt-priority 50] [--compensation polynomial] [--set key=value ...]
+        [--rt-priority 50] [--compensation polynomial] [--set key=value ...] [--busy 10]
 
 1. Per-step compute of everything in the loop — virtual lab (servo, delay, CSI, noise),
    rocking correction, S2's Newmark–Newton step, coupling forces, the soil's FOH step,
@@ -11,6 +11,10 @@
    plus higher ones with small coupling: the cost depends on the sizes only).
 2. The full El Centro test in real time at each of ``--rates`` (overruns, timing).
 3. Capacity: the largest mode count whose step stays under half a 1024 Hz period at p99.9.
+
+``--busy S``: a bare busy loop of ``S`` s before the runs (:func:`_common.busy_loop_gaps`),
+the machine's own stalls of the same minutes. ``--key NAME``: the figures go under ``NAME``
+in the JSON file, its other keys kept (e.g. runs before and after a change of the loop).
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import add_json_option, machine, write_json
+from _common import add_json_option, busy_loop_gaps, machine, write_json
 from bench_tracking import _parse_set
 from rtdst.config import paper_config, with_overrides
 from rtdst.workflow import build, excitation_for, run_test
@@ -82,6 +86,10 @@ def main() -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="KEY=VALUE",
                         help="configuration override (repeatable, as on bench_tracking.py)")
+    parser.add_argument("--busy", type=float, default=0.0, metavar="S",
+                        help="seconds of bare busy loop before the runs (the machine's stalls)")
+    parser.add_argument("--key", default=None,
+                        help="file the figures under this key of the JSON, keeping its others")
     args = parser.parse_args()
     over: dict[str, object] = {"ground_motion.duration": args.duration} if args.duration \
         else {}
@@ -89,6 +97,11 @@ def main() -> None:
         over["test.compensation.method"] = args.compensation
     over.update(_parse_set(args.overrides))
     out: dict[str, object] = {"machine": machine(), "overrides": over}
+    if args.busy > 0.0:
+        gaps = busy_loop_gaps(args.busy)
+        out["busy_loop"] = gaps
+        print(f"busy loop {gaps['seconds']:.1f} s: p99.9 {gaps['p999_us']:.2f} µs, max "
+              f"{gaps['max_gap_us']:.0f} µs, {gaps['gaps_over_1ms']} stalls > 1 ms")
 
     cfg = with_overrides(paper_config(), over)
     model = build(cfg)
@@ -123,6 +136,9 @@ def main() -> None:
               f"compute median {c['median']:.1f} / p99.9 {c['p999']:.1f} µs, lateness p99.9 "
               f"{lt['p999']:.1f} µs — {r['stopped_because']}")
     out["real_time"] = realtime
+    if args.key and args.json is not None:
+        kept = json.loads(args.json.read_text()) if args.json.exists() else {}
+        out = {**kept, args.key: out}
     write_json(out, args.json)
 
 

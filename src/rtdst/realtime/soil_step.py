@@ -595,6 +595,21 @@ class SoilStateSpace:
             return phi.copy(), g0.copy(), g1.copy(), self.C.copy(), self.D.copy()
         return (*discretize(self.A, self.B, self.dt, self.hold), self.C.copy(), self.D.copy())
 
+    def free_readout(self, rows: Sequence[int], steps: int) -> np.ndarray:
+        """``C[rows] Φ^steps`` on the kernels' state vector (``len(rows) × n_state``): the
+        outputs ``rows`` of the free response ``steps`` steps after a state (zero input)."""
+        rows = list(rows)
+        if self.method == "dense":
+            phi, cm = self.arrays[0], self.arrays[3]
+            return np.ascontiguousarray(cm[rows] @ np.linalg.matrix_power(phi, steps))
+        lam_arr, cm = self.arrays[0], self.arrays[3]
+        power = np.ones(lam_arr.shape[1], complex)
+        lam = lam_arr[0] + 1j * lam_arr[1]
+        for _ in range(steps):  # as the kernel rotates, step by step
+            power = power * lam
+        c = (cm[rows] + 1j * cm[[self.n_out + r for r in rows]]) * power[None, :]
+        return np.ascontiguousarray(np.hstack([c.real, -c.imag]))
+
     def warmup(self) -> None:
         """Compile (or load from cache) the kernels on copies; no effect on any state."""
         st = self.new_state()

@@ -64,7 +64,12 @@ from rtdst.realtime.compensation.interaction import (
     interaction_begin,
     interaction_step,
 )
-from rtdst.realtime.compensation.polynomial import extrapolate_eval, polynomial_fit_matrix
+from rtdst.realtime.compensation.polynomial import polynomial_fit_matrix
+from rtdst.realtime.compensation.preview import (
+    PreviewArrays,
+    preview_advance,
+    preview_output,
+)
 from rtdst.realtime.compensation.servo import (
     CORR,
     ServoAdaptation,
@@ -75,9 +80,9 @@ from rtdst.realtime.inverse import InverseFilter, filter_step
 from rtdst.realtime.rocking import rocking_step
 
 # parameter slots
-(_DT, _HORIZON, _PLAT, _KGRP, _NPL, _ADAPT, _GMIN, _GMAX, _GRATE, _OBS,
- _TAUF, _CSI) = range(12)
-_NPAR = 12
+(_DT, _HORIZON, _PLAT, _KGRP, _ADAPT, _GMIN, _GMAX, _GRATE, _OBS, _TAUF,
+ _CSI) = range(11)
+_NPAR = 11
 # diag slots: horizon (s, recorded as the delay estimate), gain, the inverse's last input
 _D_DELAY, _D_GAIN, _D_INPUT = 0, 1, 2
 
@@ -94,13 +99,12 @@ def make_model_kernel(soil_step):
 
     @njit(nogil=True)
     def model_kernel(k, desired, achieved, sent, arrays):
-        (diag, par, ug, g, soil_arrays, state, u_now, lag, scratch, ua, ub, y, fit, hist,
-         iphi, ig0, ig1, ic, idv, ist, gphi, gg0, gg1, gc, gdv, gst, est_par, est_state, cbuf,
-         abuf, obs, ost, cmd, rsos, rstate, rscratch, csi, servo, drift) = arrays
+        (diag, par, ug, g, state, u_now, lag, fit, hist, iphi, ig0, ig1, ic, idv, ist, gphi,
+         gg0, gg1, gc, gdv, gst, est_par, est_state, cbuf, abuf, obs, ost, cmd, rsos, rstate,
+         rscratch, csi, servo, drift, pv) = arrays
         dt = par[_DT]
         p = int(par[_PLAT])
         kgrp = int(par[_KGRP])
-        npl = int(par[_NPL])
         last = ug.shape[0] - 1
         n_in = u_now.size
         nh = hist.shape[1]
@@ -122,14 +126,12 @@ def make_model_kernel(soil_step):
             diag[_D_GAIN] += par[_GRATE] * (target - diag[_D_GAIN])
             # and the servo's second-order mismatch behind the same input (design §12.9)
             servo_update(servo, est_par, est_state, cbuf, achieved, diag[_D_DELAY])
-        # the target at t_{k+1} + h: soil advanced from its state by its own model, record
-        # ahead as it is, the buildings' inputs extrapolated
+        # the target at t_{k+1} + h: the soil's response from its state by its own model,
+        # record ahead as it is, the buildings' inputs extrapolated (preview.py); the delay
+        # estimate stays within max_delay, so steps ≤ the preview's window
         ahead = 1.0 + diag[_D_DELAY] / dt
         steps = max(1, math.ceil(ahead))
-        for i in range(state.size):
-            scratch[i] = state[i]
-        for j in range(n_in):
-            ua[j] = u_now[j]
+        preview_advance(pv, k, state, u_now, g, fit, hist)
         for i in range(rstate.shape[0]):
             rscratch[i, 0] = rstate[i, 0]
             rscratch[i, 1] = rstate[i, 1]
@@ -147,16 +149,9 @@ def make_model_kernel(soil_step):
         pull_before = pull
         for s in range(1, steps + 1):
             kk = min(k + s, last)
-            for j in range(kgrp):
-                ub[j] = g[kk, j]
-            for c in range(n_in - kgrp):
-                ub[kgrp + c] = extrapolate_eval(fit, hist[c], float(s))
-            soil_step(*soil_arrays, scratch, ua, ub, y)
-            for j in range(n_in):
-                ua[j] = ub[j]
+            translation, rocking = preview_output(pv, s)
             before = value
-            value = ug[kk, p] + y[2 * npl + 2 * p] + rocking_step(rsos, rscratch,
-                                                                   y[2 * npl + 2 * p + 1])
+            value = ug[kk, p] + translation + rocking_step(rsos, rscratch, rocking)
             if par[_CSI] != 0.0:
                 pull_before = pull
                 pull = interaction_advance(csi, value)
@@ -253,8 +248,7 @@ class ModelCompensator(Compensator):
         soil, live, exc = context.soil, context.live, context.excitation
         kgrp = exc.soil.shape[1]
         par = np.zeros(_NPAR)
-        par[[_DT, _HORIZON, _PLAT, _KGRP, _NPL]] = (
-            dt, horizon, context.platform, kgrp, live["lag"].shape[0])
+        par[[_DT, _HORIZON, _PLAT, _KGRP]] = dt, horizon, context.platform, kgrp
         par[_ADAPT] = float(context.settings.adaptive_delay)
         par[[_GMIN, _GMAX]] = s.gain_limits
         par[_GRATE] = min(1.0, dt / s.gain_time)
@@ -294,19 +288,22 @@ class ModelCompensator(Compensator):
         self.drift = DriftLoop.design(dt, s.drift_gain, s.drift_band,
                                       max(s.drift_limit * peak, 1e-9), s.drift_rolloff) \
             if s.drift_gain > 0.0 else None
+        fit = polynomial_fit_matrix(s.order, n_hist) if s.order > 0 else _hold(n_hist)
+        # the preview's window reaches the longest horizon the delay estimate allows
+        npl = live["lag"].shape[0]
+        rows = (2 * npl + 2 * context.platform, 2 * npl + 2 * context.platform + 1)
+        self.preview = PreviewArrays.design(soil, rows, max(1, math.ceil(1.0 + max_delay / dt)),
+                                            kgrp, fit.shape[0], live["state"])
         self.arrays = (diag, par, np.ascontiguousarray(exc.platform),
-                       np.ascontiguousarray(exc.soil), soil.arrays, live["state"],
-                       live["u_now"], live["lag"], soil.new_state(), np.zeros(soil.n_in),
-                       np.zeros(soil.n_in), np.zeros(soil.n_out),
-                       polynomial_fit_matrix(s.order, n_hist) if s.order > 0
-                       else _hold(n_hist),
-                       np.zeros((soil.n_in - kgrp, n_hist)), q.phi, q.g0, q.g1, q.c,
+                       np.ascontiguousarray(exc.soil), live["state"], live["u_now"],
+                       live["lag"], fit, np.zeros((soil.n_in - kgrp, n_hist)), q.phi, q.g0,
+                       q.g1, q.c,
                        q.d, q.new_state(), plain.phi, plain.g0, plain.g1, plain.c, plain.d,
                        plain.new_state(), est.par, est.state, est.cbuf, est.abuf, obs,
                        plain.new_state(), live["cmd"], context.rocking.sos,
                        live["rock_state"], context.rocking.new_state(), csi, servo,
                        self.drift.new_arrays() if self.drift is not None
-                       else DriftLoop.idle_arrays(dt))
+                       else DriftLoop.idle_arrays(dt), self.preview)
         self.kernel = make_model_kernel(soil.kernels.step)
 
 
