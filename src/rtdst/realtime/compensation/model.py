@@ -6,13 +6,13 @@ predicted ``h = τ + τ_F`` ahead (:mod:`rtdst.realtime.inverse`)::
     c_{k+1} = Q[ d̂ ](t_{k+1} + h) / A,      d̂(t) = ü_g1(t) + ü_c1(t) + K[φ̈_c1](t)
 
 The prediction guesses nothing that is known: the record ahead ``ü_g1``, ``g`` is read from
-the excitation, and the soil's response is advanced over the horizon by the loop's own soil
-state-space model from its current state (exact FOH steps on a scratch copy), and the
-rocking equivalence ``K`` (design §2.7) by its filter from the loop's state; only the
-buildings' part of the soil input (base shears and moments, small beside the record's load)
-is extrapolated, by a least-squares polynomial through its recent history. The target so
-predicted is also one step ahead of the loop's ``desired`` (formed from the soil's output at
-``t_k``), which removes the loop's own one-step lag.
+the excitation, the soil's response over the horizon is the loop's own soil state-space
+model's from its current state (in O(modes) per step, :mod:`~rtdst.realtime.compensation.
+preview`), and the rocking equivalence ``K`` (design §2.7) is run by its filter from the
+loop's state; only the buildings' part of the soil input (base shears and moments, small
+beside the record's load) is extrapolated, by a least-squares polynomial through its recent
+history. The target so predicted is also one step ahead of the loop's ``desired`` (formed
+from the soil's output at ``t_k``), which removes the loop's own one-step lag.
 
 An outer loop corrects what the model misses: the adaptive estimator of
 :mod:`~rtdst.realtime.compensation.delay` fits ``a(t) ≈ A q(t − h)`` to the achieved table
