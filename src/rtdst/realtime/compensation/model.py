@@ -39,7 +39,6 @@ default; design §12.10).
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
@@ -92,98 +91,94 @@ FLOOR_DAMPINGS = (0.1, 0.15, 0.2, 0.3, 0.5, 0.7)
 """… each with these ``ζ_l``."""
 
 
-@functools.cache
-def make_model_kernel(soil_step):
-    """The compensator kernel, specialised on the soil's compiled step kernel (one per soil
-    kernel: compiled once per process)."""
-
-    @njit(nogil=True)
-    def model_kernel(k, desired, achieved, sent, arrays):
-        (diag, par, ug, g, state, u_now, lag, fit, hist, iphi, ig0, ig1, ic, idv, ist, gphi,
-         gg0, gg1, gc, gdv, gst, est_par, est_state, cbuf, abuf, obs, ost, cmd, rsos, rstate,
-         rscratch, csi, servo, drift, pv) = arrays
-        dt = par[_DT]
-        p = int(par[_PLAT])
-        kgrp = int(par[_KGRP])
-        last = ug.shape[0] - 1
-        n_in = u_now.size
-        nh = hist.shape[1]
-        # the buildings' soil inputs of step k into their history (newest first)
-        for c in range(n_in - kgrp):
-            for i in range(nh - 1, 0, -1):
-                hist[c, i] = hist[c, i - 1]
-            hist[c, 0] = u_now[kgrp + c]
-        # outer loop: the table's delay and gain behind the inverse's input sent at step k
-        if k == 0:
-            diag[_D_DELAY] = par[_HORIZON]
-            diag[_D_GAIN] = 1.0
-        elif par[_ADAPT] != 0.0:
-            diag[_D_DELAY] = adaptive_delay_update(est_par, est_state, cbuf, abuf,
-                                                   diag[_D_INPUT], achieved)
-            # the gain estimate moves with the signal inside its window; smoothed (time
-            # constant gain_time) so that its wobble does not multiply into the command
-            target = min(max(est_state[GAIN_SLOT], par[_GMIN]), par[_GMAX])
-            diag[_D_GAIN] += par[_GRATE] * (target - diag[_D_GAIN])
-            # and the servo's second-order mismatch behind the same input (design §12.9)
-            servo_update(servo, est_par, est_state, cbuf, achieved, diag[_D_DELAY])
-        # the target at t_{k+1} + h: the soil's response from its state by its own model,
-        # record ahead as it is, the buildings' inputs extrapolated (preview.py); the delay
-        # estimate stays within max_delay, so steps ≤ the preview's window
-        ahead = 1.0 + diag[_D_DELAY] / dt
-        steps = max(1, math.ceil(ahead))
-        preview_advance(pv, k, state, u_now, g, fit, hist)
-        for i in range(rstate.shape[0]):
-            rscratch[i, 0] = rstate[i, 0]
-            rscratch[i, 1] = rstate[i, 1]
-        before = ug[k, p] + lag[p, 0] + cmd[3]
-        value = before
-        # the table's error against the target at t_k, in the specimen's band (§12.10)
-        low = drift_step(drift, before, achieved, k == 0)
-        # the yielding specimen's pull on the table: its shadow to t_k under the measured
-        # table acceleration, then over the horizon under the target
-        pull = 0.0
+@njit(cache=True, nogil=True)
+def model_kernel(k, desired, achieved, sent, arrays):
+    """The command for step ``k+1`` (module docstring; the seam of design §10.3); one kernel
+    for every soil (the preview holds what depends on it)."""
+    (diag, par, ug, g, state, u_now, lag, fit, hist, iphi, ig0, ig1, ic, idv, ist, gphi, gg0,
+     gg1, gc, gdv, gst, est_par, est_state, cbuf, abuf, obs, ost, cmd, rsos, rstate, rscratch,
+     csi, servo, drift, pv) = arrays
+    dt = par[_DT]
+    p = int(par[_PLAT])
+    kgrp = int(par[_KGRP])
+    last = ug.shape[0] - 1
+    n_in = u_now.size
+    nh = hist.shape[1]
+    # the buildings' soil inputs of step k into their history (newest first)
+    for c in range(n_in - kgrp):
+        for i in range(nh - 1, 0, -1):
+            hist[c, i] = hist[c, i - 1]
+        hist[c, 0] = u_now[kgrp + c]
+    # outer loop: the table's delay and gain behind the inverse's input sent at step k
+    if k == 0:
+        diag[_D_DELAY] = par[_HORIZON]
+        diag[_D_GAIN] = 1.0
+    elif par[_ADAPT] != 0.0:
+        diag[_D_DELAY] = adaptive_delay_update(est_par, est_state, cbuf, abuf,
+                                               diag[_D_INPUT], achieved)
+        # the gain estimate moves with the signal inside its window; smoothed (time
+        # constant gain_time) so that its wobble does not multiply into the command
+        target = min(max(est_state[GAIN_SLOT], par[_GMIN]), par[_GMAX])
+        diag[_D_GAIN] += par[_GRATE] * (target - diag[_D_GAIN])
+        # and the servo's second-order mismatch behind the same input (design §12.9)
+        servo_update(servo, est_par, est_state, cbuf, achieved, diag[_D_DELAY])
+    # the target at t_{k+1} + h: the soil's response from its state by its own model,
+    # record ahead as it is, the buildings' inputs extrapolated (preview.py); the delay
+    # estimate stays within max_delay, so steps ≤ the preview's window
+    ahead = 1.0 + diag[_D_DELAY] / dt
+    steps = max(1, math.ceil(ahead))
+    preview_advance(pv, k, state, u_now, g, fit, hist)
+    for i in range(rstate.shape[0]):
+        rscratch[i, 0] = rstate[i, 0]
+        rscratch[i, 1] = rstate[i, 1]
+    before = ug[k, p] + lag[p, 0] + cmd[3]
+    value = before
+    # the table's error against the target at t_k, in the specimen's band (§12.10)
+    low = drift_step(drift, before, achieved, k == 0)
+    # the yielding specimen's pull on the table: its shadow to t_k under the measured
+    # table acceleration, then over the horizon under the target
+    pull = 0.0
+    if par[_CSI] != 0.0:
+        pull = interaction_step(csi, achieved, k == 0)
+        interaction_begin(csi)
+    pull_now = pull
+    pull_before = pull
+    for s in range(1, steps + 1):
+        kk = min(k + s, last)
+        translation, rocking = preview_output(pv, s)
+        before = value
+        value = ug[kk, p] + translation + rocking_step(rsos, rscratch, rocking)
         if par[_CSI] != 0.0:
-            pull = interaction_step(csi, achieved, k == 0)
-            interaction_begin(csi)
-        pull_now = pull
-        pull_before = pull
-        for s in range(1, steps + 1):
-            kk = min(k + s, last)
-            translation, rocking = preview_output(pv, s)
-            before = value
-            value = ug[kk, p] + translation + rocking_step(rsos, rscratch, rocking)
-            if par[_CSI] != 0.0:
-                pull_before = pull
-                pull = interaction_advance(csi, value)
-        frac = ahead - (steps - 1)
-        predicted = before + frac * (value - before)
-        # the gain corrects the command of an inverse that leaves the high-pass alone: the
-        # full inverse boosts the lowest frequencies, and a varying gain on them would drift
-        # the table's displacement (its stroke)
-        diag[_D_INPUT] = predicted / diag[_D_GAIN]
-        full = filter_step(iphi, ig0, ig1, ic, idv, ist, predicted, k == 0)
-        plain = filter_step(gphi, gg0, gg1, gc, gdv, gst, predicted, k == 0)
-        command = full + (1.0 / diag[_D_GAIN] - 1.0) * plain
-        # what the model does not predict — the yielding specimen's pull fed forward, and
-        # what the observer still sees — predicted over the same horizon and taken off
-        # through the inverse that leaves the high-pass alone
-        correction = pull_before + frac * (pull - pull_before) - low
-        if par[_OBS] != 0.0:
-            # the observer's model runs with the outer loop's delay and gain, so it sees only
-            # what neither explains (else it would undo the outer loop's correction), and
-            # without the pull the feed-forward accounts for
-            # the command sent less its servo correction: the identified model on it is the
-            # re-tuned table's response to the command (design §12.9)
-            observer_step(obs, sent - servo[1][CORR], achieved - pull_now,
-                          (diag[_D_DELAY] - par[_TAUF]) / dt, diag[_D_GAIN], k == 0)
-            correction += observer_predict(obs, ahead)
-        if par[_OBS] != 0.0 or par[_CSI] != 0.0 or drift[0][0] != 0.0:
-            command -= filter_step(gphi, gg0, gg1, gc, gdv, ost, correction, k == 0)
-        # the servo re-tuned on the whole input of the inverse (design §12.9)
-        command += servo_correct(servo, diag[_D_INPUT] - correction, k == 0)
-        return command
+            pull_before = pull
+            pull = interaction_advance(csi, value)
+    frac = ahead - (steps - 1)
+    predicted = before + frac * (value - before)
+    # the gain corrects the command of an inverse that leaves the high-pass alone: the
+    # full inverse boosts the lowest frequencies, and a varying gain on them would drift
+    # the table's displacement (its stroke)
+    diag[_D_INPUT] = predicted / diag[_D_GAIN]
+    full = filter_step(iphi, ig0, ig1, ic, idv, ist, predicted, k == 0)
+    plain = filter_step(gphi, gg0, gg1, gc, gdv, gst, predicted, k == 0)
+    command = full + (1.0 / diag[_D_GAIN] - 1.0) * plain
+    # what the model does not predict — the yielding specimen's pull fed forward, and
+    # what the observer still sees — predicted over the same horizon and taken off
+    # through the inverse that leaves the high-pass alone
+    correction = pull_before + frac * (pull - pull_before) - low
+    if par[_OBS] != 0.0:
+        # the observer's model runs with the outer loop's delay and gain, so it sees only
+        # what neither explains (else it would undo the outer loop's correction), and
+        # without the pull the feed-forward accounts for
+        # the command sent less its servo correction: the identified model on it is the
+        # re-tuned table's response to the command (design §12.9)
+        observer_step(obs, sent - servo[1][CORR], achieved - pull_now,
+                      (diag[_D_DELAY] - par[_TAUF]) / dt, diag[_D_GAIN], k == 0)
+        correction += observer_predict(obs, ahead)
+    if par[_OBS] != 0.0 or par[_CSI] != 0.0 or drift[0][0] != 0.0:
+        command -= filter_step(gphi, gg0, gg1, gc, gdv, ost, correction, k == 0)
+    # the servo re-tuned on the whole input of the inverse (design §12.9)
+    command += servo_correct(servo, diag[_D_INPUT] - correction, k == 0)
+    return command
 
-    return model_kernel
 
 
 def table_displacement(model, dt: float, command: np.ndarray) -> np.ndarray:
@@ -304,7 +299,7 @@ class ModelCompensator(Compensator):
                        live["rock_state"], context.rocking.new_state(), csi, servo,
                        self.drift.new_arrays() if self.drift is not None
                        else DriftLoop.idle_arrays(dt), self.preview)
-        self.kernel = make_model_kernel(soil.kernels.step)
+        self.kernel = model_kernel
 
 
 def _hold(n: int) -> np.ndarray:
