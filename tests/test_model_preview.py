@@ -24,11 +24,13 @@ from rtdst.realtime.compensation.interaction import (
     interaction_begin,
     interaction_step,
 )
-from rtdst.realtime.compensation.polynomial import extrapolate_eval
+from rtdst.realtime.compensation.polynomial import extrapolate_eval, polynomial_fit_matrix
+from rtdst.realtime.compensation.preview import PreviewArrays, preview_advance, preview_output
 from rtdst.realtime.compensation.servo import CORR, servo_correct, servo_update
 from rtdst.realtime.inverse import filter_step
 from rtdst.realtime.partitioned import PartitionedTest
 from rtdst.realtime.rocking import rocking_step
+from rtdst.realtime.soil_step import SoilStateSpace
 from rtdst.workflow import build, excitation_for
 
 pytestmark = pytest.mark.usefixtures("private_cache")
@@ -200,3 +202,44 @@ def test_preview_gives_the_command_of_the_soil_stepped_over_the_horizon(override
     shear = np.abs(new.rec[:, new.cols.block("num_shear")]).max(axis=0)
     fy = np.concatenate([b.fy for b in model.buildings if b.role == "numerical"])
     assert np.any(shear > fy)  # S2 past its yield force (hardening ratio 0.01)
+
+
+@pytest.mark.parametrize("method", ["modal", "dense"])
+def test_preview_window_is_the_soil_stepped_from_its_state(method):
+    """At every step of a random 8-mode soil with one load group and two extrapolated inputs
+    (quadratic through 6 samples), each of the window's 12 outputs ahead equals the soil's
+    own steps from a copy of its state to 1e-12 of their scale, for the modal and the dense
+    kernels (the far end read through ``C Φ^W`` in each one's state layout)."""
+    rng = np.random.default_rng(3)
+    m, n_steps, window = 8, 200, 12
+    omega = np.linspace(5.0, 80.0, m)
+    soil = SoilStateSpace(np.diag(omega**2), np.diag(0.1 * omega), rng.standard_normal((m, 3)),
+                          1.0 / 1024.0, out_pos=rng.standard_normal((2, m)),
+                          out_acc=rng.standard_normal((2, m)), method=method)
+    rows = (2, 3)
+    g = np.ascontiguousarray(rng.standard_normal((n_steps, 1)))
+    fit = polynomial_fit_matrix(2, 6)
+    hist = np.zeros((2, 6))
+    state = soil.new_state()
+    pv = PreviewArrays.design(soil, rows, window, 1, fit.shape[0], state)
+    u_prev, u_now, y = np.zeros(3), np.zeros(3), np.zeros(4)
+    worst, scale = 0.0, 0.0
+    for k in range(n_steps):
+        u_now[:] = [g[k, 0], *np.sin(0.05 * k + np.array([0.0, 1.0])) + 0.1 * rng.random(2)]
+        if k > 0:
+            soil.step(state, u_prev, u_now, y)
+        hist[:, 1:] = hist[:, :-1].copy()
+        hist[:, 0] = u_now[1:]
+        preview_advance(pv, k, state, u_now, g, fit, hist)
+        x, ua = state.copy(), u_now.copy()
+        for s in range(1, window + 1):
+            ub = np.array([g[min(k + s, n_steps - 1), 0],
+                           *(extrapolate_eval(fit, hist[c], float(s)) for c in range(2))])
+            soil.step(x, ua, ub, y)
+            ua = ub
+            got = np.array(preview_output(pv, s))
+            worst = max(worst, float(np.abs(got - y[list(rows)]).max()))
+            scale = max(scale, float(np.abs(y[list(rows)]).max()))
+        u_prev[:] = u_now
+    assert scale > 1.0
+    assert worst <= 1e-12 * scale, (worst, scale)
