@@ -329,7 +329,8 @@ class VirtualLabConfig(_Section):
     """The emulated laboratory (design §2.7): table dynamics, delay, CSI, sensors, specimen.
 
     The specimen is the physical building of the configuration; its ``specimen_*`` factors
-    let the emulated building differ from the numerical model of it.
+    (initial storey stiffness, yield force, mass, post-yield ratio ``α``; every storey) let
+    the emulated building differ from the numerical model of it: a known truth.
     """
 
     delay: Annotated[float, Field(ge=0.0, le=0.2)] = 0.010
@@ -349,6 +350,7 @@ class VirtualLabConfig(_Section):
     specimen_stiffness_scale: Scale = 1.0
     specimen_yield_scale: Scale = 1.0
     specimen_mass_scale: Scale = 1.0
+    specimen_hardening_scale: Scale = 1.0
     specimen_damping_ratio: Ratio | None = None
 
 
@@ -361,11 +363,28 @@ _DAQ_DEFAULT = {"disp": ["floor_displacement", "table_displacement"],
 #: ``floor_*`` and ``storey_shear`` stand for one entry per floor, bottom-up
 CTRL_CHANNELS = {"table_displacement": "disp", "table_velocity": "vel",
                  "table_acceleration": "accel", "rocking_acceleration": "accel",
+                 "platform_rotation": "disp", "rocking_velocity": "vel",
                  "time": "time", "zero": None}
 DAQ_CHANNELS = {"floor_displacement": "disp", "table_displacement": "disp",
                 "table_velocity": "vel", "floor_acceleration": "accel",
-                "table_acceleration": "accel", "storey_shear": "force", "time": "time",
-                "ignore": None}
+                "table_acceleration": "accel", "storey_shear": "force", "base_shear": "force",
+                "base_moment": "force", "time": "time", "ignore": None}
+#: named layouts of ``[test.network]`` (``channels = "…"``, design §11.2): ctrl, daq. OpenSees'
+#: ``genericClient`` element on the platform node announces ctrl disp/vel/accel of its basic
+#: DOFs and one time, daq force of its basic DOFs: the platform's translation (``opensees``),
+#: and its rotation too (``opensees-rocking``)
+CHANNEL_PRESETS = {
+    "opensees": (
+        {"disp": ["table_displacement"], "vel": ["table_velocity"],
+         "accel": ["table_acceleration"], "force": [], "time": ["time"]},
+        {"disp": [], "vel": [], "accel": [], "force": ["base_shear"], "time": []}),
+    "opensees-rocking": (
+        {"disp": ["table_displacement", "platform_rotation"],
+         "vel": ["table_velocity", "rocking_velocity"],
+         "accel": ["table_acceleration", "rocking_acceleration"], "force": [], "time": ["time"]},
+        {"disp": [], "vel": [], "accel": [], "force": ["base_shear", "base_moment"],
+         "time": []}),
+}
 
 
 class SimAppVectors(_Section):
@@ -393,7 +412,8 @@ class NetworkLabConfig(_Section):
 
     ``url`` ``tcp://host:port`` or ``udp://host:port``; ``timeout_ms`` for each reply;
     ``data_size`` the minimum ``dataSize`` announced (OpenFresco's 256); ``ctrl`` what the
-    trial response carries, ``daq`` what the DAQ reply carries; ``units`` on the wire.
+    trial response carries, ``daq`` what the DAQ reply carries; ``units`` on the wire;
+    ``channels`` a named layout (:data:`CHANNEL_PRESETS`) in the place of ``ctrl`` and ``daq``.
     UDP: ``udp_hello`` the 1-byte hello before the ID message (OpenFresco's and OpenSees'
     clients send it), ``udp_datagram`` the largest datagram a message is split into
     (OpenSees' 9126); replies of any datagram size are gathered (design §11.1).
@@ -406,14 +426,33 @@ class NetworkLabConfig(_Section):
     ctrl: SimAppVectors = Field(default_factory=lambda: SimAppVectors(**_CTRL_DEFAULT))
     daq: SimAppVectors = Field(default_factory=lambda: SimAppVectors(**_DAQ_DEFAULT))
     units: WireUnits = Field(default_factory=WireUnits)
+    channels: str | None = None
     udp_hello: bool = True
     udp_datagram: Annotated[int, Field(ge=64, le=65507)] = 9126  # the ID (44 B) goes whole
 
+    def vectors(self) -> tuple[SimAppVectors, SimAppVectors]:
+        """``(ctrl, daq)``: the preset's when ``channels`` names one, else ``ctrl`` and
+        ``daq``."""
+        if self.channels is None:
+            return self.ctrl, self.daq
+        ctrl, daq = CHANNEL_PRESETS[self.channels]
+        return SimAppVectors(**ctrl), SimAppVectors(**daq)
+
     @model_validator(mode="after")
     def _channels_fit_their_vectors(self) -> NetworkLabConfig:
+        if self.channels is not None:
+            if self.channels not in CHANNEL_PRESETS:
+                raise ValueError(f"test.network.channels: unknown preset {self.channels!r} "
+                                 f"(known: {', '.join(CHANNEL_PRESETS)})")
+            given = [side for side, default in (("ctrl", _CTRL_DEFAULT), ("daq", _DAQ_DEFAULT))
+                     if getattr(self, side) != SimAppVectors(**default)]
+            if given:
+                raise ValueError(f"test.network.channels = {self.channels!r} gives ctrl and "
+                                 f"daq: leave test.network.{' and '.join(given)} out")
         problems = []
+        effective = dict(zip(("ctrl", "daq"), self.vectors(), strict=True))
         for side, table in (("ctrl", CTRL_CHANNELS), ("daq", DAQ_CHANNELS)):
-            vectors = getattr(self, side)
+            vectors = effective[side]
             for kind in ("disp", "vel", "accel", "force", "time"):
                 for i, name in enumerate(getattr(vectors, kind)):
                     if name not in table:
@@ -422,7 +461,7 @@ class NetworkLabConfig(_Section):
                     elif table[name] not in (None, kind):
                         problems.append(f"test.network.{side}.{kind}[{i}]: {name!r} belongs "
                                         f"in the {table[name]} vector, not {kind}")
-        if "table_acceleration" not in self.ctrl.accel:
+        if "table_acceleration" not in effective["ctrl"].accel:
             problems.append("test.network.ctrl.accel must carry 'table_acceleration' (the "
                             "table command)")
         if problems:
@@ -577,6 +616,54 @@ class RealTimeTest(_Section):
     network: NetworkLabConfig = Field(default_factory=NetworkLabConfig)
 
 
+UpdatedParameter = Literal["stiffness", "yield_force", "hardening_ratio"]
+
+
+class ModelUpdating(_Section):
+    """On-line model updating (design §14): a constrained unscented Kalman filter on the
+    physical building's measured floor accelerations (the table's as input) estimates its
+    ``parameters`` — initial storey stiffness and yield force per storey, the post-yield
+    ratio ``α`` of the building — and every ``interval`` s each numerical building follows:
+    per storey, its parameter = its nominal × (the estimate / the physical nominal), the
+    factor within ``bounds``, once the estimate is known to ``confidence`` (the standard
+    deviation of its logarithm; a yield force, and α, once the storey, any storey, has
+    yielded). ``twin`` maps a numerical building to the physical storey
+    (1-based) each of its storeys follows (default: storey i ↔ i). Noises: the sensors'
+    ``measurement_noise`` (m/s² RMS; default the virtual lab's ``noise_rms`` and ``lsb``),
+    the model's ``state_noise`` (m/s² RMS on the floors), the parameters' random walk
+    ``parameter_noise`` (log-parameter per √s) from the prior ``initial_std`` (log);
+    ``spread`` the sigma points' α (Merwe, β = 2, κ = 0).
+    """
+
+    enabled: bool = False
+    estimator: Literal["ukf"] = "ukf"
+    parameters: list[UpdatedParameter] = Field(
+        default_factory=lambda: ["stiffness", "yield_force", "hardening_ratio"], min_length=1)
+    interval: Annotated[float, Field(gt=0.0, le=1e4)] = 0.01  # s
+    start: Annotated[float, Field(ge=0.0, le=1e5)] = 1.0  # s before S2 first follows
+    bounds: tuple[Scale, Scale] = (0.5, 2.0)
+    confidence: Annotated[float, Field(gt=0.0, le=1.0)] = 0.02
+    twin: dict[str, list[Annotated[int, Field(ge=1)]]] = Field(default_factory=dict)
+    measurement_noise: Annotated[float, Field(gt=0.0, le=1e3)] | None = None  # m/s²
+    state_noise: Annotated[float, Field(ge=0.0, le=1e3)] = 0.05  # m/s²
+    parameter_noise: Annotated[float, Field(ge=0.0, le=10.0)] = 1e-3  # 1/√s
+    initial_std: Annotated[float, Field(gt=0.0, le=2.0)] = 0.2
+    spread: Annotated[float, Field(gt=0.0, le=1.0)] = 1.0
+
+    @field_validator("parameters")
+    @classmethod
+    def _once_each(cls, value: list[str]) -> list[str]:
+        if len(set(value)) != len(value):
+            raise ValueError(f"name each parameter once, got {value}")
+        return value
+
+    @model_validator(mode="after")
+    def _bounds_ordered(self) -> ModelUpdating:
+        if not self.bounds[0] <= 1.0 <= self.bounds[1]:
+            raise ValueError(f"bounds {list(self.bounds)} must hold 1 (low <= 1 <= high)")
+        return self
+
+
 class SystemConfig(_Section):
     """The whole system: one TOML file.
 
@@ -591,3 +678,4 @@ class SystemConfig(_Section):
     ground_motion: GroundMotion = Field(default_factory=GroundMotion)
     analysis: Analysis = Field(default_factory=Analysis)
     test: RealTimeTest = Field(default_factory=RealTimeTest)
+    model_updating: ModelUpdating = Field(default_factory=ModelUpdating)

@@ -553,6 +553,13 @@ class VirtualLabFrame(structref.StructRefProxy):
 structref.define_proxy(VirtualLabFrame, VirtualLabFrameType, ["lab"])
 
 
+@njit(cache=True)
+def new_virtual_lab_frame(lab: VirtualLabArrays) -> VirtualLabFrame:
+    """A :class:`VirtualLabFrame` by a compiled constructor numba caches on disk (the one
+    behind ``VirtualLabFrame(...)`` compiles in every process, design §10.7)."""
+    return VirtualLabFrame(lab)
+
+
 @njit(cache=True, nogil=True)
 def _virtual_lab_step_frame(frame, cmd: float) -> int:
     """:func:`virtual_lab_step` on a :class:`VirtualLabFrame` (the call from Python)."""
@@ -612,7 +619,7 @@ class VirtualLab(Lab):
             raise LabError(f"virtual lab: setup has {setup.n_floors} floors, the specimen "
                            f"{sp.n}")
         self._buf = self._allocate(setup.dt)
-        self._frame = VirtualLabFrame(self._buf)
+        self._frame = new_virtual_lab_frame(self._buf)
         # the compiled entry for the frame's type: no per-call type dispatch (design §10.7)
         self._entry = _virtual_lab_step_frame.compile((typeof(self._frame), types.float64))
         self._shear = self._buf.sst[4, int(self._buf.par[_OFF]):]
@@ -693,7 +700,7 @@ class VirtualLab(Lab):
         buf = self._buf
         code = self._entry(self._frame, table_acceleration)
         if code != status.OK:
-            raise LabError(f"virtual lab, the specimen at step {step}: {status.describe(code)}")
+            raise self.failure(step, code)
         self.iterations = int(buf.sc[_ITER])
         self._meas.step = step
         self.truth.step = step
@@ -701,7 +708,22 @@ class VirtualLab(Lab):
     def measure(self) -> Measurement:
         return self._meas
 
+    @staticmethod
+    def failure(step: int, code: int) -> LabError:
+        """The error of a step at which the specimen's integration failed with ``code``."""
+        return LabError(f"virtual lab, the specimen at step {step}: {status.describe(code)}")
+
     # ------------------------------------------------------------------ extras
+    @property
+    def in_process(self) -> bool:
+        """Whether a compiled loop may step this lab itself (:attr:`kernel_args`,
+        :func:`virtual_lab_step`, :attr:`controller_args`) as :meth:`command` and
+        :meth:`measure` would: not where a subclass changes how it is commanded, measured
+        or reports its storey shears."""
+        cls = type(self)
+        return all(getattr(cls, name) is getattr(VirtualLab, name)
+                   for name in ("command", "_command", "measure", "set_rocking", "storey_shear"))
+
     @property
     def storey_shear(self) -> np.ndarray:
         """Storey spring shears of the last step (N, view)."""
@@ -732,7 +754,7 @@ class VirtualLab(Lab):
 
     def warmup(self) -> None:
         super().warmup()
-        frame = VirtualLabFrame(self._allocate(1e-3))
+        frame = new_virtual_lab_frame(self._allocate(1e-3))
         _virtual_lab_step_frame(frame, 0.0)
         _virtual_lab_step_frame(frame, 0.1)
         first_nonfinite(np.zeros(2))
