@@ -61,13 +61,15 @@ def test_a_fresh_process_loads_the_loop_and_model_kernels_from_the_cache():
     """The first process compiles the specialised kernels (or loads them, if any process did
     before) and leaves them in numba's cache; a second fresh process compiles neither: the
     loop kernel is one cache hit and no miss, the model compensator's kernel, inside it, is
-    not even loaded (no miss either). Both are modules of the kernel directory, the loop's
-    built on the model kernel's."""
+    not even loaded (no miss either). The loop's is a module of the kernel directory built on
+    the model kernel itself (one for every soil: the preview holds what depends on it)."""
     _fresh_process()
     second = _fresh_process()
     assert second["loop"][:2] == [1, 0] and second["model"][:2] == [0, 0], second
-    loop, model = (kernel_dir() / f"{second[k][2]}.py" for k in ("loop", "model"))
-    assert f"from {model.stem} import model_kernel as compensate" in loop.read_text()
+    module = "rtdst.realtime.compensation.model"
+    assert second["model"][2] == module
+    loop = kernel_dir() / f"{second['loop'][2]}.py"
+    assert f"from {module} import model_kernel as compensate" in loop.read_text()
 
 
 # --------------------------------------------------------------------------- a small template
