@@ -16,7 +16,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 #: the stages, lowest first (design §10.5); a module may import its own stage and below
 STAGES = [
     ("base", ["rtdst.version", "rtdst.units", "rtdst.status", "rtdst.exitcodes", "rtdst.textfile",
-              "rtdst.interrupts", "rtdst.host"]),
+              "rtdst.spd", "rtdst.interrupts", "rtdst.host"]),
     ("configuration", ["rtdst.config"]),
     ("ground motion", ["rtdst.motion"]),
     ("substructures", ["rtdst.substructures"]),

@@ -64,6 +64,7 @@ from rtdst.lab.base import Lab, LabError, LabSetup, Measurement, first_nonfinite
 from rtdst.solvers import newmark
 from rtdst.solvers.discrete import discretize
 from rtdst.solvers.kernels import add_storey_tangent, add_update, storey_forces
+from rtdst.spd import cholesky, solve_factored
 from rtdst.units import G
 
 TABLE_MASS_PAPER = 60e3 / G  # kg, paper §3.4 "platform weight 60 kN"
@@ -252,30 +253,9 @@ def gaussian(rng) -> float:
 @njit(cache=True, nogil=True)
 def _cholesky_solve(a, b, x) -> bool:
     """Solve ``a x = b`` for SPD ``a`` (overwritten by its Cholesky factor); False if not SPD."""
-    n = b.size
-    for j in range(n):
-        s = a[j, j]
-        for k in range(j):
-            s -= a[j, k] * a[j, k]
-        if not s > 0.0:
-            return False
-        d = math.sqrt(s)
-        a[j, j] = d
-        for i in range(j + 1, n):
-            t = a[i, j]
-            for k in range(j):
-                t -= a[i, k] * a[j, k]
-            a[i, j] = t / d
-    for i in range(n):
-        t = b[i]
-        for k in range(i):
-            t -= a[i, k] * x[k]
-        x[i] = t / a[i, i]
-    for i in range(n - 1, -1, -1):
-        t = x[i]
-        for k in range(i + 1, n):
-            t -= a[k, i] * x[k]
-        x[i] = t / a[i, i]
+    if not cholesky(a, 1.0, a):
+        return False
+    solve_factored(a, b, x)
     return True
 
 

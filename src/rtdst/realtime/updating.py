@@ -29,6 +29,7 @@ import numpy as np
 from numba import njit
 
 from rtdst.config.schema import ModelUpdating
+from rtdst.spd import cholesky, solve_factored
 from rtdst.status import NOT_FINITE, OK
 
 # slots of ``par``
@@ -243,35 +244,13 @@ def measurement(a: UkfArrays, x: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _cholesky(a: np.ndarray, scale: float, out: np.ndarray) -> bool:
-    """Lower Cholesky factor of ``scale · a`` into ``out``; False if not positive definite."""
-    n = a.shape[0]
-    for j in range(n):
-        d = scale * a[j, j]
-        for k in range(j):
-            d -= out[j, k] * out[j, k]
-        if not d > 0.0:
-            return False
-        d = math.sqrt(d)
-        out[j, j] = d
-        for i in range(j + 1, n):
-            v = scale * a[i, j]
-            for k in range(j):
-                v -= out[i, k] * out[j, k]
-            out[i, j] = v / d
-        for i in range(j):
-            out[i, j] = 0.0
-    return True
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
 def _sigma_points(a: UkfArrays, out: np.ndarray) -> bool:
     """Merwe's sigma points of ``(x, P)``: ``x``, ``x ± `` the columns of the Cholesky factor
     of ``(n + λ) P``; False if ``P`` is not positive definite even lifted."""
     x = a.x
     nx = x.size
     tries = 0
-    while not _cholesky(a.p, nx + a.par[_LAM], a.chol):
+    while not cholesky(a.p, nx + a.par[_LAM], a.chol):
         # rounding made P indefinite: lift its diagonal by a step's noise and 1e-9 of itself
         tries += 1
         if tries > 4:
@@ -348,20 +327,10 @@ def ukf_update(a: UkfArrays, y: np.ndarray) -> int:
             pxz[j, k] = v
     # gain = Pxz S⁻¹ by S's Cholesky factor (in chol's corner)
     ls = a.chol[:ny, :ny]
-    if not _cholesky(s, 1.0, ls):
+    if not cholesky(s, 1.0, ls):
         return NOT_FINITE
     for r in range(nx):
-        g = gain[r]
-        for j in range(ny):
-            v = pxz[r, j]
-            for k in range(j):
-                v -= ls[j, k] * g[k]
-            g[j] = v / ls[j, j]
-        for j in range(ny - 1, -1, -1):
-            v = g[j]
-            for k in range(j + 1, ny):
-                v -= ls[k, j] * g[k]
-            g[j] = v / ls[j, j]
+        solve_factored(ls, pxz[r], gain[r])
     for r in range(nx):
         v = 0.0
         for j in range(ny):
