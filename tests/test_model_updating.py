@@ -150,21 +150,28 @@ def test_the_compiled_ukf_equals_filterpys_step_by_step(s1):
     assert plastic  # the comparison went through the yield branch
 
 
-def test_the_estimates_converge_on_a_specimen_of_known_parameters(s1):
-    """El Centro 0.2 g, 8 s, on a specimen at stiffness ×1.15, yield force ×0.80, post-yield
-    ratio ×2 (all storeys) with 0.01 m/s² sensor noise: every storey's stiffness, the yield
-    force of the storey that yields (storey 1) and α end within 5 % of truth (found within
-    0.2 %, 0.1 %, 1 %); the storeys that stay elastic keep a yield force at or above their
-    truth (they only bound it)."""
+def _estimated(s1, pga: float) -> tuple[np.ndarray, np.ndarray]:
+    """The filter run over 8 s of El Centro at ``pga`` on the specimen: the estimates and
+    their variances at the end (every step of the filter succeeding)."""
     from rtdst.realtime.updating import estimates, ukf_step
 
-    table = _table("elcentro", 0.2, 8.0)
+    table = _table("elcentro", pga, 8.0)
     floors, achieved = _specimen_run(s1, table)
     a = _filter(s1)
     for k in range(table.size):
         assert ukf_step(a, floors[k], achieved[k], k == 0) == 0
     values, variances = np.zeros(9), np.zeros(9)
     estimates(a, values, variances)
+    return values, variances
+
+
+def test_the_estimates_converge_on_a_specimen_of_known_parameters(s1):
+    """El Centro 0.2 g, 8 s, on a specimen at stiffness ×1.15, yield force ×0.80, post-yield
+    ratio ×2 (all storeys) with 0.01 m/s² sensor noise: every storey's stiffness, the yield
+    force of the storey that yields (storey 1) and α end within 5 % of truth (found within
+    0.2 %, 0.1 %, 1 %); the storeys that stay elastic keep a yield force at or above their
+    truth (they only bound it)."""
+    values, variances = _estimated(s1, 0.2)
     k1, fy, alpha = values[:4], values[4:8], values[8]
     np.testing.assert_allclose(k1, s1.k1 * TRUE[0], rtol=0.05)
     assert fy[0] == pytest.approx(s1.fy[0] * TRUE[1], rel=0.05)
@@ -176,15 +183,7 @@ def test_the_estimates_converge_on_a_specimen_of_known_parameters(s1):
 def test_no_drift_while_the_specimen_stays_elastic(s1):
     """El Centro 0.07 g (elastic), 8 s: the stiffness within 5 % of truth and the yield
     forces and α, unobserved, where they started (nominal) within 1 %."""
-    from rtdst.realtime.updating import estimates, ukf_step
-
-    table = _table("elcentro", 0.07, 8.0)
-    floors, achieved = _specimen_run(s1, table)
-    a = _filter(s1)
-    for k in range(table.size):
-        assert ukf_step(a, floors[k], achieved[k], k == 0) == 0
-    values, variances = np.zeros(9), np.zeros(9)
-    estimates(a, values, variances)
+    values, _ = _estimated(s1, 0.07)
     np.testing.assert_allclose(values[:4], s1.k1 * TRUE[0], rtol=0.05)
     np.testing.assert_allclose(values[4:8], s1.fy, rtol=0.01)
     assert values[8] == pytest.approx(s1.alpha, rel=0.01)
